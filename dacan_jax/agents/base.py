@@ -1,0 +1,53 @@
+"""The interface every agent shares: ``init``, ``act``, ``update_step`` and its exploration noise."""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Generic, NamedTuple, TypeVar
+
+import jax
+import optax
+
+T = TypeVar("T")
+
+
+class OnlineAndTarget(NamedTuple, Generic[T]):
+    online: T
+    target: T
+
+
+class Action(NamedTuple):
+    discrete: jax.Array  # () int32, the index a_d
+    continuous: jax.Array  # (n,) float32 in [-1, 1]
+
+
+class Agent(NamedTuple):
+    """What ``dacan_jax.agents.make`` returns.
+
+    - ``init(key) -> state``: the full training state, a pytree of typed NamedTuples.
+    - ``init_noise(key) -> noise_state``: a fresh exploration process, one per episode.
+    - ``act(state, obs, noise_state, key, explore) -> (Action, noise_state)``, jitted; ``obs`` is one
+      unbatched observation; ``explore=False`` is the greedy policy.
+    - ``update_step(state, batch) -> (state, metrics)``, jitted, with the state donated.
+    - ``pure_update_step``: the same function before ``jax.jit``, for tests and composition.
+    """
+
+    name: str
+    config: Any
+    init: Callable[[jax.Array], Any]
+    init_noise: Callable[[jax.Array], Any]
+    act: Callable[..., tuple[Action, Any]]
+    update_step: Callable[[Any, Any], tuple[Any, dict]]
+    pure_update_step: Callable[[Any, Any], tuple[Any, dict]]
+
+
+def polyak(online: T, target: T, tau: float) -> T:
+    """theta' <- tau * theta + (1 - tau) * theta' (DDPG's convention; the paper's eq. swaps tau)."""
+    return optax.incremental_update(online, target, step_size=tau)
+
+
+def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> optax.GradientTransformation:
+    """Adam (section 10), with optional global-norm gradient clipping."""
+    adam = optax.adam(learning_rate)
+    if max_grad_norm is None:
+        return adam
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam)

@@ -1,0 +1,266 @@
+"""DACAN: a central critic, a softmax discrete actor and n tanh continuous actors (paper section 5).
+
+The losses, one function each, in the paper's notation (batch of N transitions, index i):
+
+- critic target  y_i = r_i + gamma * (1 - terminal_i) * max_{a_d} Q'(s_{i+1}, mu_c^1'(s_{i+1}), .., mu_c^n'(s_{i+1}), a_d)
+- critic loss    J_Q = 1/N sum_i (y_i - Q(s_i, a_c^1, .., a_c^n, a_d))^2
+- actor j        J_{mu_c^j} = -1/N sum_i max_{a_d} Q(s_i, mu_c^1'(s_i), .., mu_c^j(s_i), .., mu_c^n'(s_i), a_d)
+                 (the paper's objective, maximised; the other actors' actions come from their targets)
+- discrete actor J_{mu_d} = 1/N sum_i -log mu_d(a_i | s_i) * A(s_i, a_i),  A = Q - V,
+                 V(s) = sum_a mu_d(a | s) Q(s, a_c, a)  (the policy-weighted mean; A is not differentiated)
+- targets        theta' <- tau * theta + (1 - tau) * theta'  for every network (Polyak, DDPG's tau)
+
+``update_step`` computes all of them from one batch and the same parameters, takes one gradient
+of their sum (each network's gradient only reaches it: the others' outputs are stop-gradients),
+steps three Adam optimizers and moves every target by tau.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+
+from dacan_jax.agents.base import Action, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.networks import HybridNetworks, HybridParams
+from dacan_jax.noise import NoiseConfig, make_noise
+from dacan_jax.replay import Batch
+
+
+@dataclasses.dataclass(frozen=True)
+class DacanConfig:
+    """DACAN's hyperparameters. Defaults are the ones that learn; ``paper()`` is section 10."""
+
+    gamma: float = 0.99
+    tau: float = 0.005  # paper: 0.001
+    critic_learning_rate: float = 2.5e-4  # paper: 1e-7 for every network
+    actor_learning_rate: float = 2.5e-4
+    max_grad_norm: float | None = 10.0  # paper: none
+    entropy_coef: float = 0.0  # bonus on the discrete policy's entropy; paper: none
+    shared_torso: bool = True
+    torso_features: int = 1568
+    actor_to_critic: int = 1568
+    noise: NoiseConfig = NoiseConfig()
+
+    @classmethod
+    def paper(cls) -> "DacanConfig":
+        """Faithful to the paper's section 10 (learning rate 1e-7, tau 0.001, simplex noise)."""
+        return cls(tau=0.001, critic_learning_rate=1e-7, actor_learning_rate=1e-7, max_grad_norm=None)
+
+    def validate(self) -> None:
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"tau={self.tau!r}; it must lie in (0, 1]")
+        for name in ("critic_learning_rate", "actor_learning_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        self.noise.validate()
+
+
+class DacanOptStates(NamedTuple):
+    critic: optax.OptState
+    discrete_actor: optax.OptState
+    continuous_actors: optax.OptState
+
+
+class DacanState(NamedTuple):
+    params: OnlineAndTarget  # OnlineAndTarget[HybridParams]
+    opt_states: DacanOptStates
+    step: jax.Array  # () int32, updates done
+    key: jax.Array  # the learner's PRNG key, split once per update
+
+
+# -- the losses (pure, per batch) -------------------------------------------------------------------
+
+
+def critic_td_target(reward_t: jax.Array, terminated_t: jax.Array, q_next_target: jax.Array, gamma: float) -> jax.Array:
+    """y_i = r_i + gamma (1 - terminal) max_{a_d} Q'(s_{i+1}, mu_c'(s_{i+1}), a_d). ``q_next_target``: (B, k)."""
+    chex.assert_rank([reward_t, terminated_t, q_next_target], [1, 1, 2])
+    return reward_t + gamma * (1.0 - terminated_t) * jnp.max(q_next_target, axis=-1)
+
+
+def critic_loss(q_tm1: jax.Array, action_discrete_tm1: jax.Array, td_target: jax.Array) -> jax.Array:
+    """J_Q = mean_i (y_i - Q(s_i, a_c, a_d))^2, with ``q_tm1`` (B, k) at the taken continuous actions."""
+    chex.assert_rank([q_tm1, action_discrete_tm1, td_target], [2, 1, 1])
+    q_taken = jnp.take_along_axis(q_tm1, action_discrete_tm1[:, None], axis=-1)[:, 0]
+    return jnp.mean(jnp.square(jax.lax.stop_gradient(td_target) - q_taken))
+
+
+def mixed_continuous_actions(online: jax.Array, target: jax.Array) -> jax.Array:
+    """(n, B, n): row j holds actor j's online action and every other actor's target action."""
+    chex.assert_equal_shape([online, target])
+    n = online.shape[-1]
+    own = jnp.eye(n, dtype=bool)[:, None, :]  # (n, 1, n)
+    return jnp.where(own, online[None], jax.lax.stop_gradient(target)[None])
+
+
+def continuous_actor_loss(q_mixed: jax.Array) -> jax.Array:
+    """sum_j J_{mu_c^j} = sum_j -mean_i max_{a_d} Q(s_i, .., mu_c^j(s_i), .., a_d); ``q_mixed``: (n, B, k)."""
+    chex.assert_rank(q_mixed, 3)
+    return -jnp.sum(jnp.mean(jnp.max(q_mixed, axis=-1), axis=-1))
+
+
+def discrete_advantage(q: jax.Array, probs: jax.Array) -> jax.Array:
+    """A(s, a) = Q(s, a) - V(s), V(s) = sum_a pi(a|s) Q(s, a). (B, k) -> (B, k), no gradient."""
+    chex.assert_equal_shape([q, probs])
+    q, probs = jax.lax.stop_gradient(q), jax.lax.stop_gradient(probs)
+    return q - jnp.sum(probs * q, axis=-1, keepdims=True)
+
+
+def discrete_actor_loss(logits: jax.Array, action_discrete: jax.Array, advantage: jax.Array) -> jax.Array:
+    """J_{mu_d} = mean_i -log mu_d(a_i | s_i) * A(s_i, a_i); ``logits`` and ``advantage``: (B, k)."""
+    chex.assert_rank([logits, action_discrete, advantage], [2, 1, 2])
+    log_probs = jax.nn.log_softmax(logits)
+    log_prob_taken = jnp.take_along_axis(log_probs, action_discrete[:, None], axis=-1)[:, 0]
+    adv_taken = jnp.take_along_axis(advantage, action_discrete[:, None], axis=-1)[:, 0]
+    return jnp.mean(-log_prob_taken * jax.lax.stop_gradient(adv_taken))
+
+
+def entropy(logits: jax.Array) -> jax.Array:
+    """(B,) entropy of softmax(logits)."""
+    log_probs = jax.nn.log_softmax(logits)
+    return -jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1)
+
+
+# -- the agent --------------------------------------------------------------------------------------
+
+
+def make_networks(env_spec: EnvSpec, config: DacanConfig) -> HybridNetworks:
+    return HybridNetworks(
+        env_spec.num_discrete, env_spec.num_continuous, config.shared_torso, config.torso_features, config.actor_to_critic
+    )
+
+
+def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
+    """The sum of DACAN's losses as a function of the online params, and its metrics."""
+
+    def loss_fn(online: HybridParams, target: HybridParams, batch: Batch):
+        # Base features of s_i (online critic) and s_{i+1} (target critic).
+        features = networks.features(online.critic, batch.obs)
+        features_next = networks.features(target.critic, batch.next_obs)
+        actor_input = networks.actor_input(features, batch.obs)
+        actor_input_next = networks.actor_input(features_next, batch.next_obs)
+
+        # Critic: y_i from the target networks, J_Q at the taken actions.
+        next_actions = networks.continuous_actions(target.continuous_actors, actor_input_next)
+        q_next = networks.q_values(target.critic, features_next, next_actions)
+        td_target = jax.lax.stop_gradient(critic_td_target(batch.reward, batch.terminated, q_next, config.gamma))
+        q = networks.q_values(online.critic, features, batch.action_continuous)  # (B, k)
+        loss_critic = critic_loss(q, batch.action_discrete, td_target)
+
+        # Continuous actors: actor j with its online output, the others from their targets; the
+        # critic is held fixed (stop-gradient on its params and features).
+        online_actions = networks.continuous_actions(online.continuous_actors, actor_input)
+        target_actions = networks.continuous_actions(target.continuous_actors, actor_input)
+        mixed = mixed_continuous_actions(online_actions, target_actions)
+        frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
+        q_mixed = jax.vmap(lambda actions: networks.q_values(frozen_critic, frozen_features, actions))(mixed)
+        loss_continuous = continuous_actor_loss(q_mixed)
+
+        # Discrete actor: -log pi(a_i|s_i) A(s_i, a_i), A from the critic at the taken continuous actions.
+        logits = networks.discrete_logits(online.discrete_actor, actor_input)
+        probs = jax.nn.softmax(logits)
+        advantage = discrete_advantage(q, probs)
+        policy_entropy = entropy(logits)
+        loss_discrete = discrete_actor_loss(logits, batch.action_discrete, advantage)
+        loss_discrete = loss_discrete - config.entropy_coef * jnp.mean(policy_entropy)
+
+        total = loss_critic + loss_continuous + loss_discrete
+        q_taken = jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
+        adv_taken = jnp.take_along_axis(advantage, batch.action_discrete[:, None], axis=-1)[:, 0]
+        metrics = {
+            "critic_loss": loss_critic,
+            "continuous_actor_loss": loss_continuous / networks.num_continuous,
+            "discrete_actor_loss": loss_discrete,
+            "q_mean": jnp.mean(q_taken),
+            "td_target_mean": jnp.mean(td_target),
+            "advantage_mean": jnp.mean(adv_taken),
+            "entropy": jnp.mean(policy_entropy),
+        }
+        return total, metrics
+
+    return loss_fn
+
+
+def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
+    config.validate()
+    if env_spec.num_continuous < 1:
+        raise ValueError(f"DACAN needs at least one continuous action; env_spec has num_continuous={env_spec.num_continuous}")
+    networks = make_networks(env_spec, config)
+    critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
+    discrete_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
+    continuous_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
+    noise = make_noise(config.noise)
+    loss_fn = make_loss_fn(networks, config)
+
+    def init(key: jax.Array) -> DacanState:
+        k_params, k_state = jax.random.split(key)
+        online = networks.init(k_params, env_spec.obs_shape)
+        target = jax.tree.map(jnp.copy, online)  # theta' <- theta (Algorithm 1)
+        opt_states = DacanOptStates(
+            critic_opt.init(online.critic),
+            discrete_opt.init(online.discrete_actor),
+            continuous_opt.init(online.continuous_actors),
+        )
+        return DacanState(OnlineAndTarget(online, target), opt_states, jnp.zeros((), jnp.int32), k_state)
+
+    def init_noise(key: jax.Array):
+        return noise.init(key, env_spec.num_continuous)
+
+    def update_step(state: DacanState, batch: Batch) -> tuple[DacanState, dict]:
+        online, target = state.params
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
+        critic_updates, critic_os = critic_opt.update(grads.critic, state.opt_states.critic, online.critic)
+        discrete_updates, discrete_os = discrete_opt.update(
+            grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor
+        )
+        continuous_updates, continuous_os = continuous_opt.update(
+            grads.continuous_actors, state.opt_states.continuous_actors, online.continuous_actors
+        )
+        online = HybridParams(
+            optax.apply_updates(online.critic, critic_updates),
+            optax.apply_updates(online.discrete_actor, discrete_updates),
+            optax.apply_updates(online.continuous_actors, continuous_updates),
+        )
+        target = polyak(online, target, config.tau)  # all three target networks at once
+        metrics["grad_norm_critic"] = optax.global_norm(grads.critic)
+        key, _ = jax.random.split(state.key)
+        new_state = DacanState(
+            OnlineAndTarget(online, target),
+            DacanOptStates(critic_os, discrete_os, continuous_os),
+            state.step + 1,
+            key,
+        )
+        return new_state, metrics
+
+    def act(state: DacanState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
+        online = state.params.online
+        obs = obs[None]
+        features = networks.features(online.critic, obs)
+        actor_input = networks.actor_input(features, obs)
+        logits = networks.discrete_logits(online.discrete_actor, actor_input)[0]
+        mean_action = networks.continuous_actions(online.continuous_actors, actor_input)[0]
+        k_discrete, k_noise = jax.random.split(key)
+        # a_d ~ mu_d(s) while exploring, its argmax when not; a_c = mu_c(s) + N, clipped to [-1, 1].
+        discrete = jnp.where(explore, jax.random.categorical(k_discrete, logits), jnp.argmax(logits))
+        perturbation, noise_state = noise.sample(noise_state, k_noise)
+        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        return Action(discrete.astype(jnp.int32), continuous), noise_state
+
+    return Agent(
+        name="dacan",
+        config=config,
+        init=init,
+        init_noise=init_noise,
+        act=jax.jit(act),
+        update_step=jax.jit(update_step, donate_argnums=0),
+        pure_update_step=update_step,
+    )

@@ -1,0 +1,358 @@
+"""Hybrid-action ViZDoom environment (paper section 2 and section 6).
+
+One step takes ``(a_d, a_c)``: a discrete action index (a named combination of buttons such as
+``WalkAndShoot``) and ``n`` continuous actions in [-1, 1] that are scaled to degrees of
+``TURN_LEFT_RIGHT_DELTA`` (and ``LOOK_UP_DOWN_DELTA`` when ``n = 2``). Observations are the
+paper's sigma: greyscale, resized to 80x80, ``frame_stack`` frames stacked on the last axis (uint8).
+
+Measured engine behaviour (see ``tests/test_env.py``): ``make_action([..., 10.0], 4)`` turns the
+player by 40 degrees, because a delta button applies on every one of the skipped tics, and a
+positive ``TURN_LEFT_RIGHT_DELTA`` turns right, which *decreases* the ``ANGLE`` game variable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import weakref
+from typing import Any, Sequence
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import vizdoom as vzd
+
+# Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6).
+DISCRETE_ACTION_BUTTONS: dict[str, tuple[str, ...]] = {
+    "NoOp": (),
+    "Shoot": ("ATTACK",),
+    "Walk": ("MOVE_FORWARD",),
+    "WalkAndShoot": ("MOVE_FORWARD", "ATTACK"),
+    "WalkBackward": ("MOVE_BACKWARD",),
+    "StrafeLeft": ("MOVE_LEFT",),
+    "StrafeRight": ("MOVE_RIGHT",),
+    "Use": ("USE",),
+}
+
+# The paper's action sets (section 6): Deadly Corridor with four, Defend The Center with two.
+SCENARIO_DISCRETE_ACTIONS: dict[str, tuple[str, ...]] = {
+    "deadly_corridor": ("NoOp", "Shoot", "WalkAndShoot", "Walk"),
+    "defend_the_center": ("NoOp", "Shoot"),
+}
+DEFAULT_DISCRETE_ACTIONS = ("NoOp", "Shoot", "WalkAndShoot", "Walk")
+
+# Continuous action j drives this delta button; values are degrees per game tic.
+CONTINUOUS_BUTTONS = ("TURN_LEFT_RIGHT_DELTA", "LOOK_UP_DOWN_DELTA")
+
+# Game variables reported in ``info`` (and ANGLE / PITCH, for tests and analysis).
+INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
+POSE_VARIABLES = ("ANGLE", "PITCH")
+
+
+def available_scenarios() -> list[str]:
+    """Scenario names shipped with the installed vizdoom wheel (``<name>.cfg`` files)."""
+    return sorted(
+        name[: -len(".cfg")]
+        for name in os.listdir(vzd.scenarios_path)
+        if name.endswith(".cfg") and os.path.exists(os.path.join(vzd.scenarios_path, name[:-4] + ".wad"))
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class DoomEnvConfig:
+    """Everything that defines a hybrid ViZDoom environment. Defaults follow the paper's section 10."""
+
+    scenario: str = "defend_the_center"
+    discrete_actions: tuple[str, ...] | None = None  # None: the scenario's preset from the paper.
+    num_continuous: int = 1  # 1: turn; 2: turn and look up/down.
+    max_turn_degrees: float = 10.0  # per game tic, as the paper ("10 degrees pr. game tick").
+    max_look_degrees: float = 10.0
+    frame_skip: int = 4
+    frame_stack: int = 4
+    frame_height: int = 80
+    frame_width: int = 80
+    # The smallest resolution the engine offers; it is larger than 80x80 on both axes.
+    screen_resolution: str = "RES_160X120"
+    episode_timeout: int | None = None  # in tics; None keeps the scenario's own.
+    seed: int | None = None
+
+    def resolved_discrete_actions(self) -> tuple[str, ...]:
+        if self.discrete_actions is not None:
+            return tuple(self.discrete_actions)
+        return SCENARIO_DISCRETE_ACTIONS.get(self.scenario, DEFAULT_DISCRETE_ACTIONS)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the bad value and the valid ones; runs before any engine starts."""
+        scenarios = available_scenarios()
+        if self.scenario not in scenarios:
+            raise ValueError(f"unknown scenario {self.scenario!r}; valid scenarios: {', '.join(scenarios)}")
+        actions = self.resolved_discrete_actions()
+        if not actions:
+            raise ValueError("discrete_actions is empty; give at least one of " + ", ".join(DISCRETE_ACTION_BUTTONS))
+        for name in actions:
+            if name not in DISCRETE_ACTION_BUTTONS:
+                raise ValueError(
+                    f"unknown discrete action {name!r}; valid discrete actions: {', '.join(DISCRETE_ACTION_BUTTONS)}"
+                )
+        if len(set(actions)) != len(actions):
+            raise ValueError(f"discrete_actions has duplicates: {list(actions)}")
+        if self.num_continuous not in (1, 2):
+            raise ValueError(f"num_continuous={self.num_continuous!r}; valid values: 1 (turn) or 2 (turn and look)")
+        for name in ("frame_skip", "frame_stack", "frame_height", "frame_width"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r}; it must be a positive integer")
+        for name in ("max_turn_degrees", "max_look_degrees"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ValueError(f"{name}={value!r}; it must be a positive finite number of degrees")
+        if not hasattr(vzd.ScreenResolution, self.screen_resolution):
+            valid = [r for r in dir(vzd.ScreenResolution) if r.startswith("RES_")]
+            raise ValueError(f"unknown screen_resolution {self.screen_resolution!r}; valid: {', '.join(valid)}")
+        if self.episode_timeout is not None and self.episode_timeout < 1:
+            raise ValueError(f"episode_timeout={self.episode_timeout!r}; it must be a positive number of tics or None")
+
+
+def _resize(screen: np.ndarray, height: int, width: int) -> np.ndarray:
+    # INTER_AREA averages the pixels it drops: the right filter for downscaling.
+    return cv2.resize(screen, (width, height), interpolation=cv2.INTER_AREA)
+
+
+class HybridDoomEnv(gym.Env):
+    """A ``gymnasium.Env`` over ``vizdoom.DoomGame`` with action space ``Tuple(Discrete(k), Box(-1, 1, (n,)))``.
+
+    ``terminated`` is true when the player dies or reaches the scenario's goal; ``truncated`` when the
+    episode timeout is reached, so that learning can bootstrap through a timeout. ``info`` carries
+    ``kills``, ``health`` and ``ammo``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 35}
+
+    def __init__(self, config: DoomEnvConfig = DoomEnvConfig(), render_mode: str | None = None):
+        config.validate()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}; valid: None, 'rgb_array'")
+        self.config = config
+        self.render_mode = render_mode
+        self.discrete_action_names = config.resolved_discrete_actions()
+        self.num_discrete = len(self.discrete_action_names)
+        self.num_continuous = config.num_continuous
+        self._continuous_scale = np.array([config.max_turn_degrees, config.max_look_degrees][: self.num_continuous])
+
+        # Buttons: the union of those the discrete actions press, then the continuous delta buttons.
+        discrete_buttons: list[str] = []
+        for name in self.discrete_action_names:
+            for button in DISCRETE_ACTION_BUTTONS[name]:
+                if button not in discrete_buttons:
+                    discrete_buttons.append(button)
+        self._buttons = discrete_buttons + list(CONTINUOUS_BUTTONS[: self.num_continuous])
+        # Row d of this table is the button vector of discrete action d, continuous part zero.
+        self._discrete_table = np.zeros((self.num_discrete, len(self._buttons)), dtype=np.float64)
+        for d, name in enumerate(self.discrete_action_names):
+            for button in DISCRETE_ACTION_BUTTONS[name]:
+                self._discrete_table[d, discrete_buttons.index(button)] = 1.0
+        self._first_continuous = len(discrete_buttons)
+
+        self.observation_space = gym.spaces.Box(
+            0, 255, (config.frame_height, config.frame_width, config.frame_stack), dtype=np.uint8
+        )
+        self.action_space = gym.spaces.Tuple(
+            (
+                gym.spaces.Discrete(self.num_discrete),
+                gym.spaces.Box(-1.0, 1.0, (self.num_continuous,), dtype=np.float32),
+            )
+        )
+
+        self.game = self._make_game()
+        # Ends the engine process when the env is garbage-collected without close().
+        self._finalizer = weakref.finalize(self, self.game.close)
+        self._stack = np.zeros(self.observation_space.shape, dtype=np.uint8)
+        self._last_screen: np.ndarray | None = None
+        self._needs_reset = True
+
+    def _make_game(self) -> vzd.DoomGame:
+        cfg = self.config
+        game = vzd.DoomGame()
+        game.load_config(os.path.join(vzd.scenarios_path, cfg.scenario + ".cfg"))
+        game.set_window_visible(False)
+        game.set_mode(vzd.Mode.PLAYER)
+        game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen_resolution))
+        # The engine greyscales for us; it is cheaper than converting RGB on the host.
+        game.set_screen_format(vzd.ScreenFormat.GRAY8)
+        # Turn off what the agent cannot use, so each tic renders and copies less.
+        game.set_sound_enabled(False)
+        game.set_audio_buffer_enabled(False)
+        game.set_depth_buffer_enabled(False)
+        game.set_labels_buffer_enabled(False)
+        game.set_automap_buffer_enabled(False)
+        game.set_objects_info_enabled(False)
+        game.set_sectors_info_enabled(False)
+        game.set_render_hud(False)
+        game.set_render_minimal_hud(False)
+        game.set_render_crosshair(False)
+        game.set_render_messages(False)
+        game.set_render_particles(False)
+        game.set_render_decals(False)
+        game.set_render_screen_flashes(False)
+        game.set_render_corpses(False)
+        game.set_render_all_frames(False)
+        game.set_available_buttons([getattr(vzd.Button, b) for b in self._buttons])
+        variables = list(INFO_VARIABLES.values()) + list(POSE_VARIABLES)
+        game.set_available_game_variables([getattr(vzd.GameVariable, v) for v in variables])
+        if cfg.episode_timeout is not None:
+            game.set_episode_timeout(cfg.episode_timeout)
+        if cfg.seed is not None:
+            game.set_seed(int(cfg.seed) % (2**31))
+        game.init()
+        return game
+
+    # -- gymnasium API -------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.game.set_seed(int(seed) % (2**31))
+        self.game.new_episode()
+        frame = self._observe_frame()
+        self._stack[...] = frame[..., None]  # pad the stack with the first frame
+        self._needs_reset = False
+        return self._stack.copy(), self._info()
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("step() called before reset() or after the episode ended; call reset() first")
+        discrete, continuous = self.check_action(action)
+        buttons = self._discrete_table[discrete].copy()
+        buttons[self._first_continuous :] = continuous * self._continuous_scale
+        reward = float(self.game.make_action(buttons.tolist(), self.config.frame_skip))
+        finished = self.game.is_episode_finished()
+        # A timeout is a truncation (bootstrap through it); death or the goal is a termination.
+        truncated = finished and self.game.is_episode_timeout_reached() and not self.game.is_player_dead()
+        terminated = finished and not truncated
+        # After the last tic the engine has no state: the final observation repeats the last frame.
+        frame = self._last_frame() if finished else self._observe_frame()
+        self._stack[..., :-1] = self._stack[..., 1:]
+        self._stack[..., -1] = frame
+        self._needs_reset = finished
+        return self._stack.copy(), reward, terminated, truncated, self._info()
+
+    def render(self):
+        if self._last_screen is None:
+            return None
+        return np.repeat(self._last_screen[..., None], 3, axis=-1)
+
+    def close(self):
+        self._finalizer()
+
+    # -- helpers --------------------------------------------------------------------------------
+
+    def check_action(self, action) -> tuple[int, np.ndarray]:
+        """Return ``(discrete_index, continuous)`` or raise ``ValueError`` naming the bad value."""
+        try:
+            discrete, continuous = action
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"action {action!r} is not a pair (discrete index, continuous array of shape ({self.num_continuous},))"
+            ) from None
+        if isinstance(discrete, np.ndarray) and discrete.shape == ():
+            discrete = discrete.item()
+        if isinstance(discrete, (bool, np.bool_)) or not isinstance(discrete, (int, np.integer)):
+            raise ValueError(f"discrete action {discrete!r} is not an integer in [0, {self.num_discrete - 1}]")
+        if not 0 <= discrete < self.num_discrete:
+            raise ValueError(
+                f"discrete action {discrete} is out of range; valid: 0..{self.num_discrete - 1} "
+                f"({', '.join(self.discrete_action_names)})"
+            )
+        continuous = np.asarray(continuous, dtype=np.float64)
+        if continuous.shape != (self.num_continuous,):
+            raise ValueError(f"continuous action has shape {continuous.shape}; expected ({self.num_continuous},)")
+        if not np.all(np.isfinite(continuous)):
+            raise ValueError(f"continuous action {continuous.tolist()} is not finite")
+        if np.any(np.abs(continuous) > 1.0 + 1e-6):
+            raise ValueError(f"continuous action {continuous.tolist()} is outside [-1, 1]")
+        return int(discrete), np.clip(continuous, -1.0, 1.0)
+
+    def _observe_frame(self) -> np.ndarray:
+        screen = self.game.get_state().screen_buffer
+        self._last_screen = screen
+        return _resize(screen, self.config.frame_height, self.config.frame_width)
+
+    def _last_frame(self) -> np.ndarray:
+        return self._stack[..., -1].copy()
+
+    def _info(self) -> dict[str, float]:
+        info = {key: float(self.game.get_game_variable(getattr(vzd.GameVariable, var))) for key, var in INFO_VARIABLES.items()}
+        for var in POSE_VARIABLES:
+            info[var.lower()] = float(self.game.get_game_variable(getattr(vzd.GameVariable, var)))
+        return info
+
+
+def make_turn_actions(
+    discrete_action_names: Sequence[str], turn_degrees: Sequence[float], combine: str
+) -> list[tuple[int, float]]:
+    """The discrete-only action table: a list of ``(discrete_index, turn_degrees)``.
+
+    ``combine="union"``: every discrete action without turning, then each turn with ``NoOp``
+    (k + len(turns) actions). ``combine="product"``: every discrete action with every turn and
+    with no turn (k * (len(turns) + 1) actions, minus duplicates).
+    """
+    if combine == "union":
+        if "NoOp" not in discrete_action_names:
+            raise ValueError(f"combine='union' needs a 'NoOp' discrete action to turn with; got {list(discrete_action_names)}")
+        noop = list(discrete_action_names).index("NoOp")
+        table = [(d, 0.0) for d in range(len(discrete_action_names))]
+        table += [(noop, float(t)) for t in turn_degrees if t != 0]
+    elif combine == "product":
+        turns = [0.0] + [float(t) for t in turn_degrees if t != 0]
+        table = [(d, t) for d in range(len(discrete_action_names)) for t in turns]
+    else:
+        raise ValueError(f"combine={combine!r}; valid: 'union', 'product'")
+    return table
+
+
+class DiscretisedTurnEnv(gym.Env):
+    """A discrete-only view of a :class:`HybridDoomEnv` for DDQN: turning is discretised into degrees.
+
+    It steps the same engine, so baselines share one environment. Only the first continuous action
+    (turning) is discretised; looking up/down, if present, is held at zero.
+    """
+
+    metadata = HybridDoomEnv.metadata
+
+    def __init__(self, env: HybridDoomEnv, turn_degrees: Sequence[float], combine: str = "union"):
+        limit = env.config.max_turn_degrees
+        bad = [t for t in turn_degrees if not np.isfinite(t) or abs(t) > limit]
+        if bad:
+            raise ValueError(f"turn degrees {bad} are outside [-{limit}, {limit}] (max_turn_degrees)")
+        self.env = env
+        self.actions = make_turn_actions(env.discrete_action_names, turn_degrees, combine)
+        self.action_names = [
+            env.discrete_action_names[d] + (f"{t:+g}deg" if t else "") for d, t in self.actions
+        ]
+        self.observation_space = env.observation_space
+        self.action_space = gym.spaces.Discrete(len(self.actions))
+
+    def to_hybrid(self, action) -> tuple[int, np.ndarray]:
+        """Map a discrete-only index to the hybrid ``(a_d, a_c)`` that the base environment steps."""
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) or not (
+            0 <= action < len(self.actions)
+        ):
+            raise ValueError(f"action {action!r} is out of range; valid: 0..{len(self.actions) - 1}")
+        discrete, degrees = self.actions[int(action)]
+        continuous = np.zeros(self.env.num_continuous, dtype=np.float32)
+        continuous[0] = degrees / self.env.config.max_turn_degrees
+        return discrete, continuous
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        return self.env.step(self.to_hybrid(action))
+
+    def render(self):
+        return self.env.render()
+
+    def close(self):
+        self.env.close()

@@ -1,0 +1,144 @@
+"""Flax modules of the paper's networks (section 5, "Network architecture", and section 10).
+
+- ``BaseNetwork``: conv 32 8x8/4, conv 64 4x4/2, conv 32 3x3/1, dense 1568, all ReLU, Xavier init.
+- ``Critic``: base network, then the "actor to critic" layer (1568, ReLU) over the base features
+  concatenated with the n continuous actions, then one linear Q output per discrete action:
+  ``Q(s, a_c^1..n)[a_d]``.
+- ``DiscreteActor``: logits over the k discrete actions; the policy is their softmax.
+- ``ContinuousActor``: one tanh output in [-1, 1]; n of them are stacked and vmapped.
+
+With ``shared_torso`` the actors are heads on the critic's base features, with a stop-gradient so
+only the critic's TD loss shapes the features (as in SAC-AE / DrQ, Yarats et al.). Without it each
+actor has a base network of its own. :class:`HybridNetworks` hides that choice from the losses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+xavier = nn.initializers.xavier_uniform()
+
+
+class BaseNetwork(nn.Module):
+    """The paper's base layers 1-4 (section 10). Takes uint8 frames (B, H, W, S)."""
+
+    features: int = 1568
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = obs.astype(jnp.float32) / 255.0  # sigma: pixels in [0, 1]
+        x = nn.relu(nn.Conv(32, (8, 8), (4, 4), padding="VALID", kernel_init=xavier)(x))
+        x = nn.relu(nn.Conv(64, (4, 4), (2, 2), padding="VALID", kernel_init=xavier)(x))
+        x = nn.relu(nn.Conv(32, (3, 3), (1, 1), padding="VALID", kernel_init=xavier)(x))
+        x = x.reshape(x.shape[:-3] + (-1,))
+        return nn.relu(nn.Dense(self.features, kernel_init=xavier)(x))
+
+
+class Critic(nn.Module):
+    num_discrete: int
+    torso_features: int = 1568
+    actor_to_critic: int = 1568
+
+    def setup(self):
+        self.torso = BaseNetwork(self.torso_features)
+        self.actor_to_critic_layer = nn.Dense(self.actor_to_critic, kernel_init=xavier)
+        self.q_layer = nn.Dense(self.num_discrete, kernel_init=xavier)
+
+    def features(self, obs: jax.Array) -> jax.Array:
+        return self.torso(obs)
+
+    def q_from_features(self, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
+        h = nn.relu(self.actor_to_critic_layer(jnp.concatenate([features, continuous_actions], axis=-1)))
+        return self.q_layer(h)  # identity activation: one Q value per discrete action
+
+    def __call__(self, obs: jax.Array, continuous_actions: jax.Array) -> jax.Array:
+        return self.q_from_features(self.features(obs), continuous_actions)
+
+
+class DiscreteActor(nn.Module):
+    num_discrete: int
+    with_torso: bool
+    torso_features: int = 1568
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        if self.with_torso:
+            x = BaseNetwork(self.torso_features)(x)
+        return nn.Dense(self.num_discrete, kernel_init=xavier)(x)  # logits; pi = softmax(logits)
+
+
+class ContinuousActor(nn.Module):
+    with_torso: bool
+    torso_features: int = 1568
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        if self.with_torso:
+            x = BaseNetwork(self.torso_features)(x)
+        return jnp.tanh(nn.Dense(1, kernel_init=xavier)(x))[..., 0]
+
+
+class HybridParams(NamedTuple):
+    critic: dict
+    discrete_actor: dict
+    continuous_actors: dict  # every leaf has a leading axis of size n
+
+
+@dataclasses.dataclass(frozen=True)
+class HybridNetworks:
+    """The critic, the discrete actor and n stacked continuous actors, as pure functions of params."""
+
+    num_discrete: int
+    num_continuous: int
+    shared_torso: bool = True
+    torso_features: int = 1568
+    actor_to_critic: int = 1568
+
+    @property
+    def critic(self) -> Critic:
+        return Critic(self.num_discrete, self.torso_features, self.actor_to_critic)
+
+    @property
+    def discrete_actor(self) -> DiscreteActor:
+        return DiscreteActor(self.num_discrete, not self.shared_torso, self.torso_features)
+
+    @property
+    def continuous_actor(self) -> ContinuousActor:
+        return ContinuousActor(not self.shared_torso, self.torso_features)
+
+    def init(self, key: jax.Array, obs_shape: tuple[int, ...]) -> HybridParams:
+        k_critic, k_discrete, k_continuous = jax.random.split(key, 3)
+        obs = jnp.zeros((1, *obs_shape), jnp.uint8)
+        actions = jnp.zeros((1, self.num_continuous), jnp.float32)
+        critic = self.critic.init(k_critic, obs, actions)
+        actor_input = self.critic.apply(critic, obs, method=Critic.features) if self.shared_torso else obs
+        discrete = self.discrete_actor.init(k_discrete, actor_input)
+        # One init per continuous actor, vmapped: every leaf gets a leading axis of size n.
+        continuous = jax.vmap(self.continuous_actor.init, in_axes=(0, None))(
+            jax.random.split(k_continuous, self.num_continuous), actor_input
+        )
+        return HybridParams(critic, discrete, continuous)
+
+    def features(self, critic_params, obs: jax.Array) -> jax.Array:
+        return self.critic.apply(critic_params, obs, method=Critic.features)
+
+    def q_values(self, critic_params, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
+        """(B, k) Q values from the critic's base features and (B, n) continuous actions."""
+        return self.critic.apply(critic_params, features, continuous_actions, method=Critic.q_from_features)
+
+    def actor_input(self, features: jax.Array, obs: jax.Array) -> jax.Array:
+        """What the actors read: the critic's features (no gradient) when shared, else the frames."""
+        return jax.lax.stop_gradient(features) if self.shared_torso else obs
+
+    def discrete_logits(self, discrete_params, actor_input: jax.Array) -> jax.Array:
+        return self.discrete_actor.apply(discrete_params, actor_input)
+
+    def continuous_actions(self, continuous_params, actor_input: jax.Array) -> jax.Array:
+        """(B, n): actor j's tanh output in column j."""
+        per_actor = jax.vmap(self.continuous_actor.apply, in_axes=(0, None))(continuous_params, actor_input)
+        return jnp.moveaxis(per_actor, 0, -1)

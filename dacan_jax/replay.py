@@ -1,0 +1,157 @@
+"""A NumPy replay ring buffer that stores each frame once (paper section 4: experience replay).
+
+A slot holds the newest frame of an observation ``s_t`` together with the transition taken from it
+(``a_d, a_c, r, terminated``). The stacked ``s_t`` is rebuilt from slots ``t - stack + 1 .. t`` and
+``s_{t+1}`` from ``t - stack + 2 .. t + 1``, never reaching back across an episode start: frames
+before it are replaced by the episode's first frame, as the environment pads its stack at reset.
+When an episode ends, its final observation takes one extra slot that holds no transition, so a
+slot costs one 80x80 frame plus a few bytes (about 6.4 KB) instead of the ~51 KB of storing
+``obs`` and ``next_obs`` stacks.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Batch(NamedTuple):
+    obs: np.ndarray  # (B, H, W, S) uint8
+    action_discrete: np.ndarray  # (B,) int32
+    action_continuous: np.ndarray  # (B, n) float32
+    reward: np.ndarray  # (B,) float32
+    terminated: np.ndarray  # (B,) float32: 1 where s_{t+1} is terminal (no bootstrap)
+    next_obs: np.ndarray  # (B, H, W, S) uint8
+
+
+class ReplayBuffer:
+    """Uniform replay over ``capacity`` frame slots.
+
+    ``add`` takes one transition with the newest frames of ``obs`` and ``next_obs``; the buffer
+    decides what to store. Sampling draws from its own seeded ``np.random.Generator``.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0):
+        if not isinstance(capacity, (int, np.integer)) or capacity < frame_stack + 2:
+            raise ValueError(f"capacity={capacity!r}; it must be an integer >= frame_stack + 2 = {frame_stack + 2}")
+        if frame_stack < 1:
+            raise ValueError(f"frame_stack={frame_stack!r}; it must be >= 1")
+        self.capacity = int(capacity)
+        self.frame_shape = tuple(frame_shape)
+        self.frame_stack = int(frame_stack)
+        self.num_continuous = int(num_continuous)
+        self.rng = np.random.default_rng(seed)
+
+        c = self.capacity
+        self.frames = np.zeros((c, *self.frame_shape), dtype=np.uint8)
+        self.action_discrete = np.zeros(c, dtype=np.int32)
+        self.action_continuous = np.zeros((c, self.num_continuous), dtype=np.float32)
+        self.reward = np.zeros(c, dtype=np.float32)
+        self.terminated = np.zeros(c, dtype=np.bool_)
+        self.has_transition = np.zeros(c, dtype=np.bool_)  # False for an episode's final-frame slot
+        self.episode_start = np.zeros(c, dtype=np.int64)  # absolute index of the episode's first slot
+
+        self.total = 0  # slots ever written (absolute index of the next slot)
+        self.transitions_added = 0
+        self._episode_start = 0
+        self._in_episode = False
+
+    # -- writing --------------------------------------------------------------------------------
+
+    def _write(self, frame, has_transition, action_discrete=0, action_continuous=None, reward=0.0, terminated=False):
+        slot = self.total % self.capacity
+        self.frames[slot] = frame
+        self.has_transition[slot] = has_transition
+        self.action_discrete[slot] = action_discrete
+        self.action_continuous[slot] = 0.0 if action_continuous is None else action_continuous
+        self.reward[slot] = reward
+        self.terminated[slot] = terminated
+        self.episode_start[slot] = self._episode_start
+        self.total += 1
+
+    def add(self, obs_frame, action_discrete, action_continuous, reward, terminated, truncated, next_obs_frame) -> None:
+        """Store ``(s_t, a_t, r_t, terminated_t, s_{t+1})`` given the newest frame of ``s_t`` and ``s_{t+1}``.
+
+        Transitions of one episode must arrive in order; ``terminated`` or ``truncated`` ends it.
+        """
+        if np.shape(obs_frame) != self.frame_shape or np.shape(next_obs_frame) != self.frame_shape:
+            raise ValueError(
+                f"frames have shapes {np.shape(obs_frame)} and {np.shape(next_obs_frame)}; expected {self.frame_shape}"
+            )
+        if not self._in_episode:
+            self._episode_start = self.total
+            self._in_episode = True
+        self._write(obs_frame, True, action_discrete, action_continuous, reward, terminated)
+        self.transitions_added += 1
+        if terminated or truncated:
+            self._write(next_obs_frame, False)
+            self._in_episode = False
+
+    # -- reading --------------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        """Transitions that can be sampled now."""
+        lo, hi = self._sampleable_range()
+        if hi <= lo:
+            return 0
+        absolute = np.arange(lo, hi)
+        return int(self.has_transition[absolute % self.capacity].sum())
+
+    @property
+    def nbytes(self) -> int:
+        return sum(
+            a.nbytes
+            for a in (
+                self.frames,
+                self.action_discrete,
+                self.action_continuous,
+                self.reward,
+                self.terminated,
+                self.has_transition,
+                self.episode_start,
+            )
+        )
+
+    def _sampleable_range(self) -> tuple[int, int]:
+        # A slot t is sampleable when its stack (t - stack + 1 .. t) is still stored and its next
+        # slot t + 1 has been written; the episode's first frame then lies in that range too.
+        oldest = max(0, self.total - self.capacity)
+        lo = oldest + self.frame_stack - 1 if oldest > 0 else 0
+        return lo, self.total - 1
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        """Absolute slot indices of ``batch_size`` transitions, uniform over the sampleable ones."""
+        lo, hi = self._sampleable_range()
+        if hi <= lo or not self.has_transition[np.arange(lo, hi) % self.capacity].any():
+            raise ValueError("the replay buffer holds no complete transition yet; add more before sampling")
+        out = np.empty(0, dtype=np.int64)
+        # Final-frame slots are about one in an episode's length: rejection costs little.
+        while out.size < batch_size:
+            draw = self.rng.integers(lo, hi, size=2 * (batch_size - out.size) + 8)
+            out = np.concatenate([out, draw[self.has_transition[draw % self.capacity]]])
+        return out[:batch_size]
+
+    def _stack(self, newest: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+        """(B, H, W, S) stacks whose newest frames are at ``newest``, padded at the episode start."""
+        lags = np.arange(self.frame_stack - 1, -1, -1)  # oldest frame first
+        idx = np.maximum(newest[:, None] - lags[None, :], episode_start[:, None])
+        return np.moveaxis(self.frames[idx % self.capacity], 1, -1)
+
+    def gather(self, absolute: np.ndarray) -> Batch:
+        """The batch of transitions at absolute slot indices (as returned by ``sample_indices``)."""
+        absolute = np.asarray(absolute, dtype=np.int64)
+        slots = absolute % self.capacity
+        # s_{t+1} belongs to the same episode as s_t, so both pad with that episode's first frame.
+        start = self.episode_start[slots]
+        return Batch(
+            obs=self._stack(absolute, start),
+            action_discrete=self.action_discrete[slots],
+            action_continuous=self.action_continuous[slots],
+            reward=self.reward[slots],
+            terminated=self.terminated[slots].astype(np.float32),
+            next_obs=self._stack(absolute + 1, start),
+        )
+
+    def sample(self, batch_size: int) -> Batch:
+        return self.gather(self.sample_indices(batch_size))
