@@ -33,6 +33,7 @@ class Agent(NamedTuple):
 
     name: str
     config: Any
+    networks: Any  # the Flax modules, as pure functions of params (for analysis and tests)
     init: Callable[[jax.Array], Any]
     init_noise: Callable[[jax.Array], Any]
     act: Callable[..., tuple[Action, Any]]

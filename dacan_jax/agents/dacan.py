@@ -42,6 +42,10 @@ class DacanConfig:
     actor_learning_rate: float = 2.5e-4
     max_grad_norm: float | None = 10.0  # paper: none
     entropy_coef: float = 0.0  # bonus on the discrete policy's entropy; paper: none
+    # While exploring, a_d is uniform with this probability, else drawn from mu_d; paper: 0.
+    # Without it an action whose probability collapsed is never sampled again, and the sampled
+    # -log pi * A loss cannot raise it (see the probe test).
+    discrete_epsilon: float = 0.1
     shared_torso: bool = True
     torso_features: int = 1568
     actor_to_critic: int = 1568
@@ -50,7 +54,9 @@ class DacanConfig:
     @classmethod
     def paper(cls) -> "DacanConfig":
         """Faithful to the paper's section 10 (learning rate 1e-7, tau 0.001, simplex noise)."""
-        return cls(tau=0.001, critic_learning_rate=1e-7, actor_learning_rate=1e-7, max_grad_norm=None)
+        return cls(
+            tau=0.001, critic_learning_rate=1e-7, actor_learning_rate=1e-7, max_grad_norm=None, discrete_epsilon=0.0
+        )
 
     def validate(self) -> None:
         if not 0.0 <= self.gamma <= 1.0:
@@ -60,6 +66,8 @@ class DacanConfig:
         for name in ("critic_learning_rate", "actor_learning_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
+        if not 0.0 <= self.discrete_epsilon <= 1.0:
+            raise ValueError(f"discrete_epsilon={self.discrete_epsilon!r}; it must lie in [0, 1]")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
         self.noise.validate()
@@ -231,7 +239,7 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
             optax.apply_updates(online.continuous_actors, continuous_updates),
         )
         target = polyak(online, target, config.tau)  # all three target networks at once
-        metrics["grad_norm_critic"] = optax.global_norm(grads.critic)
+        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)
         new_state = DacanState(
             OnlineAndTarget(online, target),
@@ -248,9 +256,13 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         actor_input = networks.actor_input(features, obs)
         logits = networks.discrete_logits(online.discrete_actor, actor_input)[0]
         mean_action = networks.continuous_actions(online.continuous_actors, actor_input)[0]
-        k_discrete, k_noise = jax.random.split(key)
-        # a_d ~ mu_d(s) while exploring, its argmax when not; a_c = mu_c(s) + N, clipped to [-1, 1].
-        discrete = jnp.where(explore, jax.random.categorical(k_discrete, logits), jnp.argmax(logits))
+        k_discrete, k_uniform, k_epsilon, k_noise = jax.random.split(key, 4)
+        # a_d ~ mu_d(s) (or uniform, with probability epsilon) while exploring, its argmax when not;
+        # a_c = mu_c(s) + N, clipped to [-1, 1].
+        sampled = jax.random.categorical(k_discrete, logits)
+        uniform = jax.random.randint(k_uniform, (), 0, env_spec.num_discrete)
+        sampled = jnp.where(jax.random.uniform(k_epsilon) < config.discrete_epsilon, uniform, sampled)
+        discrete = jnp.where(explore, sampled, jnp.argmax(logits))
         perturbation, noise_state = noise.sample(noise_state, k_noise)
         continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
@@ -258,6 +270,7 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
     return Agent(
         name="dacan",
         config=config,
+        networks=networks,
         init=init,
         init_noise=init_noise,
         act=jax.jit(act),

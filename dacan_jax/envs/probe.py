@@ -1,7 +1,7 @@
 """A tiny synthetic hybrid-action environment (NumPy) that makes learning testable in seconds.
 
 Each episode is one step (a contextual bandit). The frame shows a context ``c`` in its top half
-(brightness) and ``n`` targets ``x*`` in [-0.7, 0.7] in vertical strips of its bottom half. The
+(the c-th of k vertical strips is lit) and ``n`` targets ``x*`` in [-0.7, 0.7] in vertical strips of its bottom half. The
 reward is ``[a_d == c] * (1 - mean_j |a_c^j - x*_j|)``: 1 for the right discrete action and the
 right continuous values, nothing for the wrong discrete action, whatever the continuous ones.
 A uniform random policy scores about 0.42 / k; the optimum is 1.
@@ -34,7 +34,8 @@ class HybridProbeEnv(gym.Env):
     def frame(self, context: int, target: np.ndarray) -> np.ndarray:
         frame = np.empty((self.size, self.size), dtype=np.uint8)
         half = self.size // 2
-        frame[:half] = 40 + 200 * context // (self.num_discrete - 1)
+        frame[:half] = 0
+        frame[:half, np.array_split(np.arange(self.size), self.num_discrete)[context]] = 255
         strips = np.array_split(np.arange(self.size), self.num_continuous)
         for j, cols in enumerate(strips):
             frame[half:, cols] = np.uint8(round(128 + 127 * target[j] / TARGET_LIMIT * 0.99))

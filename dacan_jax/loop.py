@@ -1,0 +1,91 @@
+"""The host loop: step a hybrid-action environment with the jitted ``act``, fill the NumPy replay
+buffer, and run the jitted ``update_step`` every ``train_freq`` steps after ``learning_starts``.
+
+The device is asked for the action each step and for nothing else; metrics stay on the device
+and are returned as a list of device dicts for the caller to fetch when it wants them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import gymnasium as gym
+import jax
+import numpy as np
+
+from dacan_jax.agents.base import Agent
+from dacan_jax.replay import ReplayBuffer
+
+
+@dataclasses.dataclass
+class LoopResult:
+    state: Any
+    episode_returns: list[float]
+    episode_lengths: list[int]
+    metrics: list[dict]  # device values from the last update of each logging interval
+    steps: int
+
+
+def collect_and_learn(
+    env: gym.Env,
+    agent: Agent,
+    state: Any,
+    buffer: ReplayBuffer,
+    key: jax.Array,
+    total_steps: int,
+    learning_starts: int,
+    train_freq: int,
+    batch_size: int,
+    metrics_every: int = 100,
+    seed: int = 0,
+    on_episode: Callable[[int, float, int, dict], None] | None = None,
+) -> LoopResult:
+    """Train for ``total_steps`` environment steps; returns the new state and per-episode returns."""
+    obs, info = env.reset(seed=seed)
+    key, k_noise = jax.random.split(key)
+    noise_state = agent.init_noise(k_noise)
+    episode_return, episode_length = 0.0, 0
+    returns, lengths, logged = [], [], []
+    updates = 0
+    for step in range(total_steps):
+        key, k_act = jax.random.split(key)
+        action, noise_state = agent.act(state, obs, noise_state, k_act, True)
+        discrete, continuous = int(action.discrete), np.asarray(action.continuous)
+        next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
+        buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
+        episode_return += reward
+        episode_length += 1
+        obs = next_obs
+        if terminated or truncated:
+            returns.append(episode_return)
+            lengths.append(episode_length)
+            if on_episode is not None:
+                on_episode(step + 1, episode_return, episode_length, info)
+            obs, info = env.reset()
+            key, k_noise = jax.random.split(key)
+            noise_state = agent.init_noise(k_noise)
+            episode_return, episode_length = 0.0, 0
+        if step + 1 >= learning_starts and (step + 1) % train_freq == 0 and len(buffer) > 0:
+            state, metrics = agent.update_step(state, buffer.sample(batch_size))
+            updates += 1
+            if updates % metrics_every == 0:
+                logged.append(metrics)
+    return LoopResult(state, returns, lengths, logged, total_steps)
+
+
+def evaluate_greedy(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000) -> np.ndarray:
+    """Returns of ``episodes`` episodes of the greedy policy (no noise, argmax discrete action)."""
+    key = jax.random.key(seed)
+    noise_state = agent.init_noise(key)
+    returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, total = False, 0.0
+        while not done:
+            action, noise_state = agent.act(state, obs, noise_state, key, False)
+            obs, reward, terminated, truncated, _ = env.step((int(action.discrete), np.asarray(action.continuous)))
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+    return np.asarray(returns)

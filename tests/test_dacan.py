@@ -1,0 +1,174 @@
+"""DACAN's update_step and act: jit equivalence, shapes, exact Polyak, and each actor's direction."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from absl.testing import parameterized
+
+from dacan_jax.agents import DacanConfig, make
+from dacan_jax.envs import EnvSpec
+from dacan_jax.noise import NoiseConfig
+from dacan_jax.replay import Batch
+
+OBS_SHAPE = (36, 36, 2)
+SMALL = dict(torso_features=32, actor_to_critic=32)
+
+
+def make_batch(num_discrete, num_continuous, batch_size=8, seed=0, same_obs=False):
+    rng = np.random.default_rng(seed)
+    obs = rng.integers(0, 256, (batch_size, *OBS_SHAPE), dtype=np.uint8)
+    if same_obs:
+        obs[:] = obs[0]
+    return Batch(
+        obs=obs,
+        action_discrete=rng.integers(0, num_discrete, batch_size).astype(np.int32),
+        action_continuous=rng.uniform(-1, 1, (batch_size, num_continuous)).astype(np.float32),
+        reward=rng.normal(size=batch_size).astype(np.float32),
+        terminated=(rng.uniform(size=batch_size) < 0.3).astype(np.float32),
+        next_obs=rng.integers(0, 256, (batch_size, *OBS_SHAPE), dtype=np.uint8),
+    )
+
+
+def q_at_own_actions(agent_networks, params, batch):
+    """max_a_d Q(s, mu_c(s), a_d) with the given params (all online)."""
+    features = agent_networks.features(params.critic, batch.obs)
+    actor_input = agent_networks.actor_input(features, batch.obs)
+    actions = agent_networks.continuous_actions(params.continuous_actors, actor_input)
+    return jnp.max(agent_networks.q_values(params.critic, features, actions), axis=-1)
+
+
+class UpdateStepTest(parameterized.TestCase):
+    @chex.variants(with_jit=True, without_jit=True)
+    @parameterized.product(num_continuous=(1, 2), shared_torso=(True, False))
+    def test_update_step_jit_equivalence_shapes_and_polyak(self, num_continuous, shared_torso):
+        tau = 0.05
+        spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
+        agent = make("dacan", spec, DacanConfig(tau=tau, shared_torso=shared_torso, **SMALL))
+        state = agent.init(jax.random.key(0))
+        batch = make_batch(3, num_continuous)
+
+        new_state, metrics = self.variant(agent.pure_update_step)(state, batch)
+        reference, _ = jax.jit(agent.pure_update_step)(state, batch)
+
+        def comparable(s):
+            return s._replace(key=jax.random.key_data(s.key))
+
+        chex.assert_trees_all_close(comparable(new_state), comparable(reference), rtol=1e-4, atol=1e-5)
+        chex.assert_trees_all_equal_shapes_and_dtypes(state, new_state)
+        self.assertEqual(int(new_state.step), 1)
+        for name in ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "q_mean", "advantage_mean", "entropy"):
+            self.assertTrue(np.isfinite(float(metrics[name])), name)
+        # The continuous actors are stacked: leading axis n on every leaf.
+        for leaf in jax.tree.leaves(new_state.params.online.continuous_actors):
+            self.assertEqual(leaf.shape[0], num_continuous)
+        # Every target moved by exactly tau toward its new online network.
+        expected = jax.tree.map(
+            lambda online, target: tau * online + (1 - tau) * target,
+            new_state.params.online,
+            state.params.target,
+        )
+        chex.assert_trees_all_close(new_state.params.target, expected, rtol=1e-6, atol=1e-7)
+        # And the online networks did move (a stub that returns its input would fail here).
+        moved = jax.tree.map(lambda a, b: jnp.any(a != b), new_state.params.online, state.params.online)
+        self.assertTrue(all(jax.tree.leaves(jax.tree.map(bool, moved.critic))))
+        self.assertTrue(any(bool(x) for x in jax.tree.leaves(moved.discrete_actor)))
+        self.assertTrue(any(bool(x) for x in jax.tree.leaves(moved.continuous_actors)))
+
+    @parameterized.parameters(1, 2)
+    def test_continuous_actor_update_raises_q_at_its_output(self, num_continuous):
+        spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
+        agent = make("dacan", spec, DacanConfig(actor_learning_rate=1e-3, **SMALL))
+        networks = agent.networks
+        state = agent.init(jax.random.key(1))
+        batch = make_batch(3, num_continuous, batch_size=16, seed=1)
+        new_state, _ = agent.pure_update_step(state, batch)
+        old = state.params.online
+        # Judge the new actors by the critic they were trained against (the old one).
+        moved = old._replace(continuous_actors=new_state.params.online.continuous_actors)
+        before = jnp.mean(q_at_own_actions(networks, old, batch))
+        after = jnp.mean(q_at_own_actions(networks, moved, batch))
+        self.assertGreater(float(after), float(before))
+
+    def test_discrete_actor_update_raises_probability_of_positive_advantage(self):
+        spec = EnvSpec(OBS_SHAPE, 4, 1)
+        agent = make("dacan", spec, DacanConfig(actor_learning_rate=1e-3, **SMALL))
+        networks = agent.networks
+        state = agent.init(jax.random.key(2))
+        batch = make_batch(4, 1, batch_size=8, seed=2, same_obs=True)
+        old = state.params.online
+        features = networks.features(old.critic, batch.obs[:1])
+        q = networks.q_values(old.critic, features, batch.action_continuous[:1])[0]
+        logits = networks.discrete_logits(old.discrete_actor, networks.actor_input(features, batch.obs[:1]))[0]
+        advantage = q - jnp.sum(jax.nn.softmax(logits) * q)
+        best = int(jnp.argmax(advantage))
+        self.assertGreater(float(advantage[best]), 0.0)
+        # Every sample took the best action, at the same continuous action and state.
+        batch = batch._replace(
+            action_discrete=np.full(8, best, np.int32),
+            action_continuous=np.repeat(batch.action_continuous[:1], 8, axis=0),
+        )
+        new_state, _ = agent.pure_update_step(state, batch)
+        # Judge the new actor on the features it was trained on (the old critic's, when shared).
+        new_logits = networks.discrete_logits(
+            new_state.params.online.discrete_actor, networks.actor_input(features, batch.obs[:1])
+        )[0]
+        self.assertGreater(float(jax.nn.softmax(new_logits)[best]), float(jax.nn.softmax(logits)[best]))
+
+    def test_jitted_update_step_donates_and_runs(self):
+        spec = EnvSpec(OBS_SHAPE, 2, 1)
+        agent = make("dacan", spec, DacanConfig(**SMALL))
+        state = agent.init(jax.random.key(3))
+        for seed in range(3):
+            state, metrics = agent.update_step(state, make_batch(2, 1, seed=seed))
+        self.assertEqual(int(state.step), 3)
+        self.assertTrue(np.isfinite(float(metrics["critic_loss"])))
+
+
+class ActTest(parameterized.TestCase):
+    @parameterized.parameters("simplex", "gaussian", "ou")
+    def test_act_greedy_and_exploring(self, noise_kind):
+        spec = EnvSpec(OBS_SHAPE, 3, 2)
+        agent = make("dacan", spec, DacanConfig(noise=NoiseConfig(noise_kind, scale=0.5), **SMALL))
+        state = agent.init(jax.random.key(0))
+        obs = make_batch(3, 2, batch_size=1).obs[0]
+        networks = agent.networks
+        params = state.params.online
+        features = networks.features(params.critic, obs[None])
+        actor_input = networks.actor_input(features, obs[None])
+        mean_action = networks.continuous_actions(params.continuous_actors, actor_input)[0]
+        greedy_discrete = int(jnp.argmax(networks.discrete_logits(params.discrete_actor, actor_input)[0]))
+
+        noise_state = agent.init_noise(jax.random.key(1))
+        greedy, _ = agent.act(state, obs, noise_state, jax.random.key(2), False)
+        self.assertEqual(int(greedy.discrete), greedy_discrete)
+        np.testing.assert_allclose(greedy.continuous, mean_action, rtol=1e-5, atol=1e-6)
+
+        continuous, discrete = [], []
+        for i in range(30):
+            action, noise_state = agent.act(state, obs, noise_state, jax.random.key(10 + i), True)
+            continuous.append(np.asarray(action.continuous))
+            discrete.append(int(action.discrete))
+        continuous = np.stack(continuous)
+        self.assertEqual(continuous.shape, (30, 2))
+        self.assertTrue(np.all(np.abs(continuous) <= 1.0))
+        self.assertGreater(float(np.std(continuous[:, 0])), 1e-3)  # noise was added
+        self.assertGreater(len(set(discrete)), 1)  # sampled from a near-uniform softmax
+
+
+def test_make_rejects_unknown_agent_and_bad_config():
+    spec = EnvSpec(OBS_SHAPE, 2, 1)
+    with pytest.raises(ValueError, match="unknown agent 'sac'; valid agents: dacan"):
+        make("sac", spec)
+    with pytest.raises(ValueError, match="tau=0"):
+        make("dacan", spec, DacanConfig(tau=0.0))
+    with pytest.raises(ValueError, match="unknown noise kind 'pink'"):
+        make("dacan", spec, DacanConfig(noise=NoiseConfig("pink")))
+
+
+def test_paper_config_is_section_10():
+    paper = DacanConfig.paper()
+    assert paper.critic_learning_rate == paper.actor_learning_rate == 1e-7
+    assert paper.tau == 0.001 and paper.gamma == 0.99 and paper.noise.kind == "simplex"
+    assert paper.torso_features == paper.actor_to_critic == 1568
