@@ -1,0 +1,188 @@
+"""The hybrid environment on the real ViZDoom engine (headless)."""
+
+import gc
+
+import numpy as np
+import psutil
+import pytest
+
+from dacan_jax.envs import DiscretisedTurnEnv, DoomEnvConfig, HybridDoomEnv, available_scenarios, spec_from_env
+
+
+def engine_processes():
+    return [p for p in psutil.Process().children(recursive=True) if p.name().startswith("vizdoom")]
+
+
+@pytest.fixture
+def make_env():
+    envs = []
+
+    def make(**kwargs):
+        env = HybridDoomEnv(DoomEnvConfig(**kwargs))
+        envs.append(env)
+        return env
+
+    yield make
+    for env in envs:
+        env.close()
+
+
+def angle_change(before, after):
+    """Signed change of the ANGLE variable in (-180, 180]: positive is a left (counter-clockwise) turn."""
+    return (after - before + 180.0) % 360.0 - 180.0
+
+
+@pytest.mark.parametrize(
+    "scenario, actions", [("defend_the_center", ("NoOp", "Shoot")), ("deadly_corridor", ("NoOp", "Shoot", "WalkAndShoot", "Walk"))]
+)
+def test_reset_step_shapes_dtypes_and_info(make_env, scenario, actions):
+    env = make_env(scenario=scenario)
+    assert env.discrete_action_names == actions
+    assert env.action_space.spaces[0].n == len(actions)
+    assert env.action_space.spaces[1].shape == (1,) and env.action_space.spaces[1].dtype == np.float32
+    assert spec_from_env(env) == ((80, 80, 4), len(actions), 1)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (80, 80, 4) and obs.dtype == np.uint8
+    assert env.observation_space.contains(obs)
+    for frame in range(1, 4):  # the stack is padded with the first frame at reset
+        np.testing.assert_array_equal(obs[..., frame], obs[..., 0])
+    assert obs.std() > 1.0  # a real picture, not a blank frame
+    assert {"kills", "health", "ammo"} <= set(info) and info["health"] == 100.0
+    next_obs, reward, terminated, truncated, info = env.step((1, np.array([0.5], np.float32)))
+    assert next_obs.shape == (80, 80, 4) and next_obs.dtype == np.uint8
+    np.testing.assert_array_equal(next_obs[..., :3], obs[..., 1:])  # the stack shifts by one frame
+    assert isinstance(reward, float) and terminated is False and truncated is False
+    assert info["ammo"] < 26 + 26 or scenario == "deadly_corridor"
+
+
+@pytest.mark.parametrize("max_turn, frame_skip, a_c", [(10.0, 4, 1.0), (10.0, 4, -0.5), (5.0, 2, 1.0)])
+def test_one_step_turns_by_the_configured_degrees_times_frame_skip(make_env, max_turn, frame_skip, a_c):
+    env = make_env(scenario="defend_the_center", max_turn_degrees=max_turn, frame_skip=frame_skip)
+    env.reset(seed=0)
+    for _ in range(2):  # let the player settle after spawning
+        _, _, _, _, info = env.step((0, np.zeros(1, np.float32)))
+    before = info["angle"]
+    _, _, _, _, info = env.step((0, np.array([a_c], np.float32)))
+    # The delta applies on every skipped tic, and a positive value turns right (ANGLE decreases).
+    assert angle_change(before, info["angle"]) == pytest.approx(-a_c * max_turn * frame_skip, abs=0.05)
+
+
+def test_second_continuous_action_looks_up_and_down(make_env):
+    env = make_env(scenario="defend_the_center", num_continuous=2)
+    assert env.action_space.spaces[1].shape == (2,)
+    _, info = env.reset(seed=0)
+    for _ in range(2):
+        _, _, _, _, info = env.step((0, np.zeros(2, np.float32)))
+    before_angle, before_pitch = info["angle"], info["pitch"]
+    _, _, _, _, info = env.step((0, np.array([0.0, -0.25], np.float32)))
+    assert angle_change(before_angle, info["angle"]) == pytest.approx(0.0, abs=0.05)
+    assert abs(info["pitch"] - before_pitch) == pytest.approx(0.25 * 10.0 * 4, abs=0.05)
+
+
+def test_timeout_is_truncation_and_death_is_termination(make_env):
+    env = make_env(scenario="defend_the_center", episode_timeout=30)
+    env.reset(seed=0)
+    for steps in range(1, 100):
+        _, _, terminated, truncated, info = env.step((0, np.zeros(1, np.float32)))
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and info["health"] > 0
+    assert steps == 8  # 30 tics at frame skip 4
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step((0, np.zeros(1, np.float32)))
+
+    env = make_env(scenario="deadly_corridor")
+    env.reset(seed=0)
+    total = 0.0
+    for _ in range(500):  # walking straight into six shooting monsters at skill 5 is fatal
+        obs, reward, terminated, truncated, info = env.step((3, np.zeros(1, np.float32)))
+        total += reward
+        if terminated or truncated:
+            break
+    assert terminated and not truncated and info["health"] <= 0
+    assert total > 0  # walking forward gained distance reward on the way...
+    assert reward < -50  # ...and the last step carries the scenario's death penalty of 100
+    assert obs.shape == (80, 80, 4)
+
+
+def test_bad_actions_raise_value_error_naming_the_value(make_env):
+    env = make_env(scenario="deadly_corridor")
+    env.reset(seed=0)
+    ok = np.zeros(1, np.float32)
+    with pytest.raises(ValueError, match=r"discrete action 4 is out of range; valid: 0\.\.3 \(NoOp, Shoot, WalkAndShoot, Walk\)"):
+        env.step((4, ok))
+    with pytest.raises(ValueError, match="discrete action -1 is out of range"):
+        env.step((-1, ok))
+    with pytest.raises(ValueError, match="discrete action 1.5 is not an integer"):
+        env.step((1.5, ok))
+    with pytest.raises(ValueError, match=r"shape \(2,\); expected \(1,\)"):
+        env.step((0, np.zeros(2)))
+    with pytest.raises(ValueError, match=r"\[nan\] is not finite"):
+        env.step((0, np.array([np.nan])))
+    with pytest.raises(ValueError, match=r"\[2.0\] is outside \[-1, 1\]"):
+        env.step((0, np.array([2.0])))
+    with pytest.raises(ValueError, match="is not a pair"):
+        env.step(3)
+    env.step((np.int64(2), np.array([1.0])))  # numpy integers and the bounds themselves are fine
+
+
+def test_bad_config_fails_before_any_engine_starts():
+    before = len(engine_processes())
+    with pytest.raises(ValueError, match="unknown scenario 'defend_the_centre'; valid scenarios: .*defend_the_center"):
+        HybridDoomEnv(DoomEnvConfig(scenario="defend_the_centre"))
+    with pytest.raises(ValueError, match="unknown discrete action 'Jump'; valid discrete actions: NoOp, Shoot"):
+        HybridDoomEnv(DoomEnvConfig(discrete_actions=("NoOp", "Jump")))
+    with pytest.raises(ValueError, match="num_continuous=3"):
+        HybridDoomEnv(DoomEnvConfig(num_continuous=3))
+    with pytest.raises(ValueError, match="frame_skip=0"):
+        HybridDoomEnv(DoomEnvConfig(frame_skip=0))
+    assert len(engine_processes()) == before
+    assert {"deadly_corridor", "defend_the_center", "basic"} <= set(available_scenarios())
+
+
+def test_close_and_garbage_collection_end_the_engine_process():
+    before = len(engine_processes())
+    env = HybridDoomEnv(DoomEnvConfig(scenario="basic"))
+    assert len(engine_processes()) == before + 1
+    env.close()
+    env.close()  # idempotent
+    assert len(engine_processes()) == before
+    env = HybridDoomEnv(DoomEnvConfig(scenario="basic"))
+    env.reset(seed=0)
+    assert len(engine_processes()) == before + 1
+    del env
+    gc.collect()
+    assert len(engine_processes()) == before
+
+
+def test_any_shipped_scenario_runs(make_env):
+    env = make_env(scenario="health_gathering", discrete_actions=("NoOp", "Walk", "StrafeLeft"))
+    obs, _ = env.reset(seed=1)
+    obs, *_ = env.step((1, np.array([0.3], np.float32)))
+    assert obs.shape == (80, 80, 4)
+
+
+def test_discretised_turn_view(make_env):
+    env = make_env(scenario="deadly_corridor")
+    union = DiscretisedTurnEnv(env, [-8, -4, -2, 2, 4, 8], combine="union")
+    assert union.action_space.n == 4 + 6
+    assert union.action_names[:5] == ["NoOp", "Shoot", "WalkAndShoot", "Walk", "NoOp-8deg"]
+    product = DiscretisedTurnEnv(env, [-8, -4, -2, 2, 4, 8], combine="product")
+    assert product.action_space.n == 4 * 7
+    d, c = product.to_hybrid(product.action_names.index("WalkAndShoot+4deg"))
+    assert d == 2 and c.tolist() == pytest.approx([0.4])
+
+    union.reset(seed=0)
+    for _ in range(2):
+        *_, info = union.step(0)
+    before = info["angle"]
+    *_, info = union.step(union.action_names.index("NoOp-4deg"))
+    assert angle_change(before, info["angle"]) == pytest.approx(4 * 4, abs=0.05)  # -4 degrees is a left turn
+    with pytest.raises(ValueError, match=r"action 10 is out of range; valid: 0\.\.9"):
+        union.step(10)
+
+    dtc = make_env(scenario="defend_the_center")
+    offsets = np.round(np.arange(-10.0, 10.0001, 0.1), 1)
+    assert DiscretisedTurnEnv(dtc, offsets).action_space.n == 2 + 200  # 201 offsets, 0 is NoOp itself
+    with pytest.raises(ValueError, match=r"turn degrees \[12\] are outside \[-10.0, 10.0\]"):
+        DiscretisedTurnEnv(dtc, [12])
