@@ -47,6 +47,7 @@ CONTINUOUS_BUTTONS = ("TURN_LEFT_RIGHT_DELTA", "LOOK_UP_DOWN_DELTA")
 # Game variables reported in ``info`` (and ANGLE / PITCH, for tests and analysis).
 INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
 POSE_VARIABLES = ("ANGLE", "PITCH")
+INFO_KEYS = (*INFO_VARIABLES, *(v.lower() for v in POSE_VARIABLES))
 
 
 def available_scenarios() -> list[str]:
@@ -163,10 +164,12 @@ class HybridDoomEnv(gym.Env):
             )
         )
 
+        self._variables = [getattr(vzd.GameVariable, v) for v in (*INFO_VARIABLES.values(), *POSE_VARIABLES)]
         self.game = self._make_game()
         # Ends the engine process when the env is garbage-collected without close().
         self._finalizer = weakref.finalize(self, self.game.close)
-        self._stack = np.zeros(self.observation_space.shape, dtype=np.uint8)
+        # Frames oldest first, (S, H, W): shifting contiguous frames is ~3x cheaper than (H, W, S).
+        self._frames = np.zeros((config.frame_stack, config.frame_height, config.frame_width), dtype=np.uint8)
         self._last_screen: np.ndarray | None = None
         self._needs_reset = True
 
@@ -197,8 +200,7 @@ class HybridDoomEnv(gym.Env):
         game.set_render_corpses(False)
         game.set_render_all_frames(False)
         game.set_available_buttons([getattr(vzd.Button, b) for b in self._buttons])
-        variables = list(INFO_VARIABLES.values()) + list(POSE_VARIABLES)
-        game.set_available_game_variables([getattr(vzd.GameVariable, v) for v in variables])
+        game.set_available_game_variables(self._variables)
         if cfg.episode_timeout is not None:
             game.set_episode_timeout(cfg.episode_timeout)
         if cfg.seed is not None:
@@ -213,10 +215,9 @@ class HybridDoomEnv(gym.Env):
         if seed is not None:
             self.game.set_seed(int(seed) % (2**31))
         self.game.new_episode()
-        frame = self._observe_frame()
-        self._stack[...] = frame[..., None]  # pad the stack with the first frame
+        self._frames[:] = self._observe_frame()  # pad the stack with the first frame
         self._needs_reset = False
-        return self._stack.copy(), self._info()
+        return self._observation(), self._info()
 
     def step(self, action):
         if self._needs_reset:
@@ -230,11 +231,11 @@ class HybridDoomEnv(gym.Env):
         truncated = finished and self.game.is_episode_timeout_reached() and not self.game.is_player_dead()
         terminated = finished and not truncated
         # After the last tic the engine has no state: the final observation repeats the last frame.
-        frame = self._last_frame() if finished else self._observe_frame()
-        self._stack[..., :-1] = self._stack[..., 1:]
-        self._stack[..., -1] = frame
+        frame = self._frames[-1].copy() if finished else self._observe_frame()
+        self._frames[:-1] = self._frames[1:]
+        self._frames[-1] = frame
         self._needs_reset = finished
-        return self._stack.copy(), reward, terminated, truncated, self._info()
+        return self._observation(), reward, terminated, truncated, self._info()
 
     def render(self):
         if self._last_screen is None:
@@ -273,18 +274,20 @@ class HybridDoomEnv(gym.Env):
         return int(discrete), np.clip(continuous, -1.0, 1.0)
 
     def _observe_frame(self) -> np.ndarray:
-        screen = self.game.get_state().screen_buffer
-        self._last_screen = screen
-        return _resize(screen, self.config.frame_height, self.config.frame_width)
+        state = self.game.get_state()
+        self._last_screen = state.screen_buffer
+        self._last_variables = state.game_variables  # read once per step, in INFO/POSE order
+        return _resize(state.screen_buffer, self.config.frame_height, self.config.frame_width)
 
-    def _last_frame(self) -> np.ndarray:
-        return self._stack[..., -1].copy()
+    def _observation(self) -> np.ndarray:
+        return np.ascontiguousarray(self._frames.transpose(1, 2, 0))  # (H, W, S), a fresh array
 
     def _info(self) -> dict[str, float]:
-        info = {key: float(self.game.get_game_variable(getattr(vzd.GameVariable, var))) for key, var in INFO_VARIABLES.items()}
-        for var in POSE_VARIABLES:
-            info[var.lower()] = float(self.game.get_game_variable(getattr(vzd.GameVariable, var)))
-        return info
+        if self.game.is_episode_finished():  # no state after the last tic: ask the engine directly
+            values = [self.game.get_game_variable(v) for v in self._variables]
+        else:
+            values = self._last_variables
+        return dict(zip(INFO_KEYS, map(float, values)))
 
 
 def make_turn_actions(
