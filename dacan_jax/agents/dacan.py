@@ -43,8 +43,8 @@ class DacanConfig:
     max_grad_norm: float | None = 10.0  # paper: none
     entropy_coef: float = 0.0  # bonus on the discrete policy's entropy; paper: none
     # While exploring, a_d is uniform with this probability, else drawn from mu_d; paper: 0.
-    # Without it an action whose probability collapsed is never sampled again, and the sampled
-    # -log pi * A loss cannot raise it (see the probe test).
+    # The critic's target maxes over every discrete action and the sampled -log pi * A loss
+    # never raises an action that is never taken: epsilon keeps all of them in the data.
     discrete_epsilon: float = 0.1
     shared_torso: bool = True
     torso_features: int = 1568
