@@ -153,5 +153,32 @@ class ReplayBuffer:
             next_obs=self._stack(absolute + 1, start),
         )
 
+    # -- checkpointing ----------------------------------------------------------------------------
+
+    _ARRAYS = ("frames", "action_discrete", "action_continuous", "reward", "terminated", "has_transition", "episode_start")
+
+    def state_dict(self) -> dict:
+        """Arrays and counters to checkpoint (the sampling Generator's state is ``rng_state``)."""
+        return {
+            "arrays": {name: getattr(self, name) for name in self._ARRAYS},
+            "counters": {"total": self.total, "transitions_added": self.transitions_added,
+                         "episode_start": self._episode_start, "in_episode": self._in_episode},
+            "rng_state": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in self._ARRAYS:
+            getattr(self, name)[...] = state["arrays"][name]
+        counters = state["counters"]
+        self.total = int(counters["total"])
+        self.transitions_added = int(counters["transitions_added"])
+        self._episode_start = int(counters["episode_start"])
+        self.rng.bit_generator.state = state["rng_state"]
+        if counters["in_episode"] and self.total > 0:
+            # The episode in progress is cut: its last transition would read the next episode's first
+            # frame as s_{t+1}, so it is never sampled.
+            self.has_transition[(self.total - 1) % self.capacity] = False
+        self._in_episode = False
+
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))

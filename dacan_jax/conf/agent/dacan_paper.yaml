@@ -1,0 +1,13 @@
+# DACAN exactly as section 10 gives it (learning rate 1e-7, tau 0.001, simplex noise, no clipping).
+name: dacan
+gamma: 0.99
+tau: 0.001
+critic_learning_rate: 1.0e-7
+actor_learning_rate: 1.0e-7
+max_grad_norm: null
+entropy_coef: 0.0
+discrete_epsilon: 0.0
+shared_torso: true
+noise:
+  kind: simplex
+  scale: 0.2

@@ -1,0 +1,14 @@
+# @package _global_
+# Paper section 6: NoOp, Shoot, WalkAndShoot, Walk, turning continuous.
+env:
+  scenario: deadly_corridor
+  discrete_actions: [NoOp, Shoot, WalkAndShoot, Walk]
+  max_turn_degrees: 10.0
+  frame_skip: 4
+  frame_stack: 4
+  frame_height: 80
+  frame_width: 80
+buffer:
+  capacity: 100000
+train:
+  batch_size: 32

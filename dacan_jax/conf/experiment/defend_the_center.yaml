@@ -1,0 +1,14 @@
+# @package _global_
+# Paper section 6, "Comparing to DDQN in big action spaces": NoOp and Shoot, turning continuous.
+env:
+  scenario: defend_the_center
+  discrete_actions: [NoOp, Shoot]
+  max_turn_degrees: 10.0  # "restricted to a maximum update of 10 degrees pr. game tick"
+  frame_skip: 4
+  frame_stack: 4
+  frame_height: 80
+  frame_width: 80
+buffer:
+  capacity: 100000  # section 10: experience replay max size
+train:
+  batch_size: 32  # section 10

@@ -1,0 +1,309 @@
+"""Train an agent on ViZDoom: ``python -m dacan_jax.train experiment=defend_the_center``.
+
+Any value can be overridden (``seed=3 train.total_steps=200000 buffer.capacity=50000``), and
+``resume=RUN_DIR`` continues a run from its newest checkpoint, in the same run directory.
+
+The run directory (Hydra's output directory; ``hydra.run.dir=PATH`` moves it) holds the composed
+config (``.hydra/``), ``metrics.csv``, ``learning_curve.png`` and ``checkpoints/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import yaml
+
+CONF_DIR = Path(__file__).parent / "conf"
+CSV_FIELDS = (
+    "kind", "step", "wall_time", "episode", "return", "kills", "length", "updates", "critic_loss",
+    "continuous_actor_loss", "discrete_actor_loss", "q_mean", "advantage_mean", "entropy", "steps_per_s",
+)
+LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "q_mean", "advantage_mean", "entropy")
+
+
+class UsageError(Exception):
+    """A bad value on the command line or in the config: reported in one line, exit code 2."""
+
+
+def group_choices(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def checkpoint_steps(run_dir: Path) -> list[int]:
+    directory = run_dir / "checkpoints"
+    if not directory.is_dir():
+        return []
+    return sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+def prepare_argv(argv: list[str]) -> list[str]:
+    """Check group choices and ``resume=`` before Hydra or any engine starts; expand ``resume``."""
+    for group in ("experiment", "agent"):
+        for arg in argv:
+            if arg.startswith(group + "="):
+                value = arg.split("=", 1)[1]
+                if value not in group_choices(group):
+                    raise UsageError(f"unknown {group} {value!r}; valid choices: {', '.join(group_choices(group))}")
+    resume = [arg.split("=", 1)[1] for arg in argv if arg.startswith("resume=")]
+    if not resume or not resume[-1]:
+        return argv
+    run_dir = Path(resume[-1]).resolve()
+    if not checkpoint_steps(run_dir):
+        raise UsageError(f"resume={resume[-1]!r} has no checkpoint (expected {run_dir / 'checkpoints'}/<step>/)")
+    saved = run_dir / ".hydra" / "overrides.yaml"
+    previous = yaml.safe_load(saved.read_text()) if saved.exists() else []
+    previous = [o for o in previous if not o.startswith(("resume=", "hydra.run.dir="))]
+    given = [a for a in argv if not a.startswith("resume=")]
+    # The run's own overrides first, then the new ones (a larger train.total_steps, say).
+    return previous + given + [f"resume={run_dir}", f"hydra.run.dir={run_dir}"]
+
+
+class MetricsLog:
+    """``metrics.csv``, appended to (so a resumed run writes on), flushed on every row."""
+
+    def __init__(self, path: Path):
+        new = not path.exists()
+        self.file = open(path, "a", newline="")
+        self.writer = csv.DictWriter(self.file, fieldnames=CSV_FIELDS)
+        if new:
+            self.writer.writeheader()
+
+    def write(self, **row) -> None:
+        self.writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path) as f:
+        rows = [r for r in csv.DictReader(f) if r["kind"] == "episode"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    if rows:
+        steps = np.array([float(r["step"]) for r in rows])
+        for ax, key in zip(axes, ("return", "kills")):
+            values = np.array([float(r[key] or "nan") for r in rows])
+            ax.plot(steps, values, ".", alpha=0.3, label="episode")
+            window = min(100, len(values))
+            smooth = np.convolve(values, np.ones(window) / window, mode="valid")
+            ax.plot(steps[window - 1 :], smooth, label=f"mean of last {window}")
+            ax.set_xlabel("agent steps")
+            ax.set_ylabel(key)
+            ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+class Checkpointer:
+    """orbax ``CheckpointManager`` over the training state, the replay buffer and host counters.
+
+    Orbax writes each step into a temporary directory and renames it when complete, so a crash
+    during a write leaves the previous checkpoint restorable.
+    """
+
+    def __init__(self, directory: Path, keep: int, save_buffer: bool):
+        self.save_buffer = save_buffer
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False)
+        self.manager = ocp.CheckpointManager(directory.resolve(), options=options)
+
+    def save(self, step: int, state, buffer, meta: dict) -> None:
+        items = {
+            "state": ocp.args.StandardSave(state._replace(key=jax.random.key_data(state.key))),
+            "meta": ocp.args.JsonSave(meta),
+        }
+        if self.save_buffer:
+            buffer_state = buffer.state_dict()
+            meta = dict(meta, buffer_counters=buffer_state["counters"], buffer_rng=buffer_state["rng_state"])
+            items["meta"] = ocp.args.JsonSave(meta)
+            items["buffer"] = ocp.args.StandardSave(buffer_state["arrays"])
+        self.manager.save(step, args=ocp.args.Composite(**items), force=True)
+        self.manager.wait_until_finished()
+
+    def restore(self, state_template, buffer):
+        step = self.manager.latest_step()
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_template._replace(key=jax.random.key_data(state_template.key)))
+        items = {"state": ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
+        has_buffer = (Path(self.manager.directory) / str(step) / "buffer").exists()
+        if has_buffer:
+            items["buffer"] = ocp.args.StandardRestore()
+        restored = self.manager.restore(step, args=ocp.args.Composite(**items))
+        state = restored["state"]
+        state = state._replace(key=jax.random.wrap_key_data(state.key))
+        meta = restored["meta"]
+        if has_buffer:
+            buffer.load_state_dict(
+                {"arrays": restored["buffer"], "counters": meta["buffer_counters"], "rng_state": meta["buffer_rng"]}
+            )
+        return state, meta
+
+
+def train(cfg, run_dir: Path) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.agents import make
+    from dacan_jax.envs import HybridDoomEnv, spec_from_env
+    from dacan_jax.replay import ReplayBuffer
+
+    import logging
+
+    logging.getLogger("absl").setLevel(logging.WARNING)  # orbax logs every file it renames at INFO
+    config_lib.validate(cfg)
+    resuming = cfg.resume is not None
+    checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
+    if resuming:
+        print(f"resuming {run_dir} from checkpoint step {checkpointer.manager.latest_step()}, writing on into it", flush=True)
+    else:
+        print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
+
+    env = HybridDoomEnv(config_lib.to_env_config(cfg.env, cfg.seed))
+    try:
+        agent = make(cfg.agent.name, spec_from_env(env), config_lib.to_agent_config(cfg.agent))
+        state = agent.init(jax.random.key(cfg.seed))
+        buffer = ReplayBuffer(cfg.buffer.capacity, env.observation_space.shape[:2], cfg.env.frame_stack,
+                              env.num_continuous, seed=cfg.seed)
+        meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
+        if resuming:
+            try:
+                state, meta = checkpointer.restore(state, buffer)
+            except Exception as error:  # a corrupted or incompatible checkpoint
+                raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
+                                 f"{str(error).splitlines()[0] if str(error) else ''}") from None
+        return run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta,
+                        Progress, (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                                   TextColumn("{task.fields[info]}"), TimeRemainingColumn()))
+    finally:
+        env.close()
+
+
+def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progress, columns) -> int:
+    stop = {"signal": None}
+
+    def on_signal(signum, frame):
+        stop["signal"] = signal.Signals(signum).name
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    log = MetricsLog(run_dir / "metrics.csv")
+    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
+    step, episodes = int(meta["env_step"]), int(meta["episodes"])
+    wall_offset = float(meta["wall_time"])
+    start = time.perf_counter()
+    title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
+
+    def wall() -> float:
+        return wall_offset + time.perf_counter() - start
+
+    def save(at_step: int) -> None:
+        checkpointer.save(at_step, state, buffer, {"env_step": at_step, "episodes": episodes, "wall_time": wall()})
+        plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title)
+
+    obs, info = env.reset(seed=cfg.seed + episodes)
+    noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
+    episode_return, episode_length = 0.0, 0
+    recent_returns, recent_kills = [], []
+    rate_step, rate_time = step, time.perf_counter()
+    interrupted = False
+    try:
+        with Progress(*columns, disable=not sys.stdout.isatty()) as progress:
+            task = progress.add_task(title, total=cfg.train.total_steps, completed=step, info="")
+            while step < cfg.train.total_steps:
+                # One key per agent step, derived from the step: a resumed run draws the same stream.
+                action, noise_state = agent.act(state, obs, noise_state, jax.random.fold_in(act_key, step), True)
+                discrete, continuous = int(action.discrete), np.asarray(action.continuous)
+                next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
+                buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
+                obs = next_obs
+                step += 1
+                episode_return += reward
+                episode_length += 1
+                if terminated or truncated:
+                    episodes += 1
+                    log.write(kind="episode", step=step, wall_time=wall(), episode=episodes, **{"return": episode_return},
+                              kills=info["kills"], length=episode_length)
+                    recent_returns = (recent_returns + [episode_return])[-100:]
+                    recent_kills = (recent_kills + [info["kills"]])[-100:]
+                    obs, info = env.reset(seed=cfg.seed + episodes)
+                    noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
+                    episode_return, episode_length = 0.0, 0
+                if step >= cfg.train.learning_starts and step % cfg.train.train_freq == 0 and len(buffer) > 0:
+                    state, metrics = agent.update_step(state, buffer.sample(cfg.train.batch_size))
+                    if int(state.step) % cfg.train.log_every_updates == 0:
+                        now = time.perf_counter()
+                        rate = (step - rate_step) / max(now - rate_time, 1e-9)
+                        rate_step, rate_time = step, now
+                        values = {k: float(metrics[k]) for k in LOGGED_METRICS}  # the only device fetch
+                        log.write(kind="train", step=step, wall_time=wall(), updates=int(state.step), steps_per_s=rate, **values)
+                        line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
+                                f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")
+                        progress.update(task, info=line)
+                        if not sys.stdout.isatty():
+                            print(line, flush=True)
+                progress.update(task, completed=step)
+                if step % cfg.checkpoint.every_steps == 0:
+                    save(step)
+                if stop["signal"] is not None:
+                    interrupted = True
+                    break
+        save(step)
+    finally:
+        log.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if interrupted:
+        print(f"stopped by {stop['signal']} at step {step}; checkpoint saved. "
+              f"Resume with: python -m dacan_jax.train resume={run_dir}", flush=True)
+    mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
+    print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
+          f"episodes {np.mean(recent_returns or [float('nan')]):.2f}, mean kills {mean_kills:.2f}", flush=True)
+    return 0
+
+
+def main() -> int:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+
+    from dacan_jax import config as config_lib
+
+    try:
+        argv = prepare_argv(sys.argv[1:])
+    except UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    config_lib.register()
+    code = {"rc": 0}
+
+    @hydra.main(version_base="1.3", config_path="conf", config_name="config")
+    def _entry(cfg) -> None:
+        try:
+            code["rc"] = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+        except (UsageError, ValueError) as error:
+            print(f"error: {error}", file=sys.stderr)
+            code["rc"] = 2
+
+    sys.argv = [sys.argv[0]] + argv
+    try:
+        _entry()
+    except SystemExit as exit_:
+        return int(exit_.code or 0) or code["rc"]
+    return code["rc"]
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("HYDRA_FULL_ERROR", "0")
+    raise SystemExit(main())
