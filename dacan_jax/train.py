@@ -163,7 +163,9 @@ def train(cfg, run_dir: Path) -> int:
 
     import logging
 
-    logging.getLogger("absl").setLevel(logging.WARNING)  # orbax logs every file it renames at INFO
+    # Hydra routes INFO logs to the console: orbax logs every file it renames, jax its backends.
+    for name in ("absl", "jax"):
+        logging.getLogger(name).setLevel(logging.WARNING)
     config_lib.validate(cfg)
     resuming = cfg.resume is not None
     checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
@@ -209,7 +211,12 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progre
     def wall() -> float:
         return wall_offset + time.perf_counter() - start
 
+    saved = {"step": checkpointer.manager.latest_step()}
+
     def save(at_step: int) -> None:
+        if saved["step"] == at_step:
+            return  # this step is on disk already (the last periodic save, or the restored one)
+        saved["step"] = at_step
         checkpointer.save(at_step, state, buffer, {"env_step": at_step, "episodes": episodes, "wall_time": wall()})
         plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title)
 
