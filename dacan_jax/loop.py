@@ -66,7 +66,7 @@ def collect_and_learn(
             key, k_noise = jax.random.split(key)
             noise_state = agent.init_noise(k_noise)
             episode_return, episode_length = 0.0, 0
-        if step + 1 >= learning_starts and (step + 1) % train_freq == 0 and len(buffer) > 0:
+        if step + 1 >= learning_starts and (step + 1) % train_freq == 0 and buffer.can_sample():
             state, metrics = agent.update_step(state, buffer.sample(batch_size))
             updates += 1
             if updates % metrics_every == 0:

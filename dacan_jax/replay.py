@@ -120,11 +120,17 @@ class ReplayBuffer:
         lo = oldest + self.frame_stack - 1 if oldest > 0 else 0
         return lo, self.total - 1
 
+    def can_sample(self) -> bool:
+        """Whether a transition can be sampled now: O(1), unlike ``len``, for the hot path."""
+        lo, hi = self._sampleable_range()
+        # A final-frame slot always follows a transition slot, so two slots hold at least one.
+        return hi - lo >= 2 or (hi - lo == 1 and bool(self.has_transition[lo % self.capacity]))
+
     def sample_indices(self, batch_size: int) -> np.ndarray:
         """Absolute slot indices of ``batch_size`` transitions, uniform over the sampleable ones."""
-        lo, hi = self._sampleable_range()
-        if hi <= lo or not self.has_transition[np.arange(lo, hi) % self.capacity].any():
+        if not self.can_sample():
             raise ValueError("the replay buffer holds no complete transition yet; add more before sampling")
+        lo, hi = self._sampleable_range()
         out = np.empty(0, dtype=np.int64)
         # Final-frame slots are about one in an episode's length: rejection costs little.
         while out.size < batch_size:

@@ -248,7 +248,7 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progre
                     obs, info = env.reset(seed=cfg.seed + episodes)
                     noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
                     episode_return, episode_length = 0.0, 0
-                if step >= cfg.train.learning_starts and step % cfg.train.train_freq == 0 and len(buffer) > 0:
+                if step >= cfg.train.learning_starts and step % cfg.train.train_freq == 0 and buffer.can_sample():
                     state, metrics = agent.update_step(state, buffer.sample(cfg.train.batch_size))
                     if int(state.step) % cfg.train.log_every_updates == 0:
                         now = time.perf_counter()

@@ -112,3 +112,14 @@ def test_bad_use_raises():
         buffer.add(np.zeros((3, 3), np.uint8), 0, [0.0], 0.0, False, False, np.zeros((3, 3), np.uint8))
     with pytest.raises(ValueError, match="capacity=3"):
         ReplayBuffer(3, FRAME, 4, 1)
+
+
+def test_can_sample_agrees_with_len_at_every_step():
+    rng = np.random.default_rng(4)
+    buffer = ReplayBuffer(capacity=23, frame_shape=FRAME, frame_stack=4, num_continuous=1, seed=0)
+    assert not buffer.can_sample()
+    for _ in range(120):
+        frame = rng.integers(0, 256, FRAME, dtype=np.uint8)
+        end = rng.uniform() < 0.3
+        buffer.add(frame, 0, [0.0], 0.0, end, False, frame)
+        assert buffer.can_sample() == (len(buffer) > 0)
