@@ -8,7 +8,7 @@ and are returned as a list of device dicts for the caller to fetch when it wants
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import gymnasium as gym
 import jax
@@ -16,6 +16,29 @@ import numpy as np
 
 from dacan_jax.agents.base import Agent
 from dacan_jax.replay import ReplayBuffer
+
+
+class StepResult(NamedTuple):
+    next_obs: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    info: dict
+    noise_state: Any
+
+
+def act_and_store(agent: Agent, state: Any, env: gym.Env, buffer: ReplayBuffer, obs, noise_state, key) -> StepResult:
+    """One exploring agent step: the jitted ``act`` (the only device fetch), ``env.step``, ``buffer.add``."""
+    action, noise_state = agent.act(state, obs, noise_state, key, True)
+    discrete, continuous = int(action.discrete), np.asarray(action.continuous)
+    next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
+    buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
+    return StepResult(next_obs, reward, terminated, truncated, info, noise_state)
+
+
+def update_due(step: int, learning_starts: int, train_freq: int, buffer: ReplayBuffer) -> bool:
+    """After ``step`` agent steps: update every ``train_freq`` steps once ``learning_starts`` is reached."""
+    return step >= learning_starts and step % train_freq == 0 and buffer.can_sample()
 
 
 @dataclasses.dataclass
@@ -50,10 +73,9 @@ def collect_and_learn(
     updates = 0
     for step in range(total_steps):
         key, k_act = jax.random.split(key)
-        action, noise_state = agent.act(state, obs, noise_state, k_act, True)
-        discrete, continuous = int(action.discrete), np.asarray(action.continuous)
-        next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
-        buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
+        next_obs, reward, terminated, truncated, info, noise_state = act_and_store(
+            agent, state, env, buffer, obs, noise_state, k_act
+        )
         episode_return += reward
         episode_length += 1
         obs = next_obs
@@ -66,7 +88,7 @@ def collect_and_learn(
             key, k_noise = jax.random.split(key)
             noise_state = agent.init_noise(k_noise)
             episode_return, episode_length = 0.0, 0
-        if step + 1 >= learning_starts and (step + 1) % train_freq == 0 and buffer.can_sample():
+        if update_due(step + 1, learning_starts, train_freq, buffer):
             state, metrics = agent.update_step(state, buffer.sample(batch_size))
             updates += 1
             if updates % metrics_every == 0:

@@ -9,7 +9,9 @@ config (``.hydra/``), ``metrics.csv``, ``learning_curve.png`` and ``checkpoints/
 
 from __future__ import annotations
 
+import collections
 import csv
+import logging
 import os
 import signal
 import sys
@@ -123,15 +125,12 @@ class Checkpointer:
         self.manager = ocp.CheckpointManager(directory.resolve(), options=options)
 
     def save(self, step: int, state, buffer, meta: dict) -> None:
-        items = {
-            "state": ocp.args.StandardSave(state._replace(key=jax.random.key_data(state.key))),
-            "meta": ocp.args.JsonSave(meta),
-        }
+        items = {"state": ocp.args.StandardSave(state._replace(key=jax.random.key_data(state.key)))}
         if self.save_buffer:
             buffer_state = buffer.state_dict()
             meta = dict(meta, buffer_counters=buffer_state["counters"], buffer_rng=buffer_state["rng_state"])
-            items["meta"] = ocp.args.JsonSave(meta)
             items["buffer"] = ocp.args.StandardSave(buffer_state["arrays"])
+        items["meta"] = ocp.args.JsonSave(meta)
         self.manager.save(step, args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
 
@@ -154,14 +153,10 @@ class Checkpointer:
 
 
 def train(cfg, run_dir: Path) -> int:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
     from dacan_jax.envs import HybridDoomEnv, spec_from_env
     from dacan_jax.replay import ReplayBuffer
-
-    import logging
 
     # Hydra routes INFO logs to the console: orbax logs every file it renames, jax its backends.
     for name in ("absl", "jax"):
@@ -187,14 +182,18 @@ def train(cfg, run_dir: Path) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
-        return run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta,
-                        Progress, (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                                   TextColumn("{task.fields[info]}"), TimeRemainingColumn()))
+        return run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta)
     finally:
         env.close()
 
 
-def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progress, columns) -> int:
+def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from dacan_jax.loop import act_and_store, update_due
+
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+               TextColumn("{task.fields[info]}"), TimeRemainingColumn())
     stop = {"signal": None}
 
     def on_signal(signum, frame):
@@ -223,7 +222,7 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progre
     obs, info = env.reset(seed=cfg.seed + episodes)
     noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
     episode_return, episode_length = 0.0, 0
-    recent_returns, recent_kills = [], []
+    recent_returns, recent_kills = collections.deque(maxlen=100), collections.deque(maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
     interrupted = False
     try:
@@ -231,11 +230,9 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progre
             task = progress.add_task(title, total=cfg.train.total_steps, completed=step, info="")
             while step < cfg.train.total_steps:
                 # One key per agent step, derived from the step: a resumed run draws the same stream.
-                action, noise_state = agent.act(state, obs, noise_state, jax.random.fold_in(act_key, step), True)
-                discrete, continuous = int(action.discrete), np.asarray(action.continuous)
-                next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
-                buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
-                obs = next_obs
+                obs, reward, terminated, truncated, info, noise_state = act_and_store(
+                    agent, state, env, buffer, obs, noise_state, jax.random.fold_in(act_key, step)
+                )
                 step += 1
                 episode_return += reward
                 episode_length += 1
@@ -243,12 +240,12 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta, Progre
                     episodes += 1
                     log.write(kind="episode", step=step, wall_time=wall(), episode=episodes, **{"return": episode_return},
                               kills=info["kills"], length=episode_length)
-                    recent_returns = (recent_returns + [episode_return])[-100:]
-                    recent_kills = (recent_kills + [info["kills"]])[-100:]
+                    recent_returns.append(episode_return)
+                    recent_kills.append(info["kills"])
                     obs, info = env.reset(seed=cfg.seed + episodes)
                     noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
                     episode_return, episode_length = 0.0, 0
-                if step >= cfg.train.learning_starts and step % cfg.train.train_freq == 0 and buffer.can_sample():
+                if update_due(step, cfg.train.learning_starts, cfg.train.train_freq, buffer):
                     state, metrics = agent.update_step(state, buffer.sample(cfg.train.batch_size))
                     if int(state.step) % cfg.train.log_every_updates == 0:
                         now = time.perf_counter()
