@@ -96,18 +96,35 @@ def collect_and_learn(
     return LoopResult(state, returns, lengths, logged, total_steps)
 
 
-def evaluate_greedy(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000) -> np.ndarray:
-    """Returns of ``episodes`` episodes of the greedy policy (no noise, argmax discrete action)."""
+def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000,
+                    record_first: bool = False) -> tuple[list[dict], list[np.ndarray]]:
+    """Run ``episodes`` episodes of the greedy policy (no noise, argmax discrete action).
+
+    Returns one dict per episode (``return``, ``length`` and ``kills`` where the env reports them)
+    and, with ``record_first``, the first episode's frames from ``env.render()``.
+    """
     key = jax.random.key(seed)
     noise_state = agent.init_noise(key)
-    returns = []
+    results, frames = [], []
     for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        done, total = False, 0.0
+        obs, info = env.reset(seed=seed + episode)
+        record = record_first and episode == 0
+        if record:
+            frames.append(env.render())
+        done, total, length = False, 0.0, 0
         while not done:
             action, noise_state = agent.act(state, obs, noise_state, key, False)
-            obs, reward, terminated, truncated, _ = env.step((int(action.discrete), np.asarray(action.continuous)))
-            total += reward
+            obs, reward, terminated, truncated, info = env.step((int(action.discrete), np.asarray(action.continuous)))
+            total += float(reward)
+            length += 1
             done = terminated or truncated
-        returns.append(total)
-    return np.asarray(returns)
+            if record:
+                frames.append(env.render())
+        results.append({"return": total, "length": length, **({"kills": info["kills"]} if "kills" in info else {})})
+    return results, frames
+
+
+def evaluate_greedy(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000) -> np.ndarray:
+    """Returns of ``episodes`` episodes of the greedy policy."""
+    results, _ = greedy_episodes(env, agent, state, episodes, seed)
+    return np.asarray([r["return"] for r in results])

@@ -4,7 +4,8 @@ Any value can be overridden (``seed=3 train.total_steps=200000 buffer.capacity=5
 ``resume=RUN_DIR`` continues a run from its newest checkpoint, in the same run directory.
 
 The run directory (Hydra's output directory; ``hydra.run.dir=PATH`` moves it) holds the composed
-config (``.hydra/``), ``metrics.csv``, ``learning_curve.png`` and ``checkpoints/``.
+config (``.hydra/``), ``metrics.csv``, TensorBoard events (``tensorboard/``), ``learning_curve.png``
+and ``checkpoints/``.
 """
 
 from __future__ import annotations
@@ -68,22 +69,74 @@ def prepare_argv(argv: list[str]) -> list[str]:
     return previous + given + [f"resume={run_dir}", f"hydra.run.dir={run_dir}"]
 
 
-class MetricsLog:
-    """``metrics.csv``, appended to (so a resumed run writes on), flushed on every row."""
+def check_composition(argv: list[str]) -> None:
+    """Compose the config once up front so that a wrong type, an unknown key or an unparsable
+    override is one line naming it, not Hydra's multi-line report."""
+    import hydra
+    from omegaconf import OmegaConf
 
-    def __init__(self, path: Path):
+    from dacan_jax.config import Config
+
+    try:
+        with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            hydra.compose("config", overrides=argv)
+    except Exception as error:
+        cause = error
+        while cause.__cause__ is not None and getattr(cause, "full_key", None) is None:
+            cause = cause.__cause__
+        key = getattr(cause, "full_key", None)
+        first = (str(cause).splitlines() or [""])[0]
+        if key and type(cause).__name__ in ("ConfigAttributeError", "ConfigKeyError"):
+            parent, _, name = key.rpartition(".")
+            node = OmegaConf.select(OmegaConf.structured(Config), parent) if parent else OmegaConf.structured(Config)
+            where = f"in {parent}" if parent else "at the top level"
+            raise UsageError(f"unknown key {key!r}; valid keys {where}: {', '.join(node.keys())}") from None
+        if key:
+            value = next((a.split("=", 1)[1] for a in argv if a.startswith(key + "=")), None)
+            raise UsageError(f"{key}={value!r}: {first}" if value is not None else f"{key}: {first}") from None
+        if type(error).__name__ == "OverrideParseException":
+            raise UsageError(f"cannot parse the overrides: {first}") from None
+        raise UsageError(f"{(str(error).splitlines() or [''])[0]}: {first}" if cause is not error else first) from None
+
+
+class MetricsLog:
+    """``metrics.csv`` (appended to, so a resumed run writes on; flushed on every row) and the same
+    numbers as TensorBoard scalars under ``tensorboard/`` (``tensorboard --logdir RUN_DIR``)."""
+
+    def __init__(self, run_dir: Path, resume_step: int | None = None):
+        """``resume_step``: drop what was logged after that checkpoint step (a run killed after its last
+        checkpoint logged steps that the resumed run replays), in the CSV and in TensorBoard."""
+        from tensorboardX import SummaryWriter
+
+        path = run_dir / "metrics.csv"
+        if resume_step is not None and path.exists():
+            with open(path, newline="") as f:
+                kept = [row for row in csv.DictReader(f) if int(row["step"]) <= resume_step]
+            tmp = path.with_suffix(".csv.tmp")
+            with open(tmp, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+                writer.writeheader()
+                writer.writerows(kept)
+            os.replace(tmp, path)  # atomic: a crash here leaves the old file whole
         new = not path.exists()
         self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=CSV_FIELDS)
         if new:
             self.writer.writeheader()
+        self.board = SummaryWriter(str(run_dir / "tensorboard"), flush_secs=30,
+                                   purge_step=None if resume_step is None else resume_step + 1)
 
     def write(self, **row) -> None:
         self.writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
         self.file.flush()
+        kind, step = row["kind"], row["step"]
+        for key, value in row.items():
+            if key not in ("kind", "step", "wall_time", "episode", "updates") and value is not None:
+                self.board.add_scalar(f"{kind}/{key}", float(value), global_step=step)
 
     def close(self) -> None:
         self.file.close()
+        self.board.close()
 
 
 def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:
@@ -134,11 +187,13 @@ class Checkpointer:
         self.manager.save(step, args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
 
-    def restore(self, state_template, buffer):
-        step = self.manager.latest_step()
+    def restore(self, state_template, buffer=None, step: int | None = None):
+        """Restore checkpoint ``step`` (default: the newest) into the structure of ``state_template``;
+        fill ``buffer`` from it when one is given and the checkpoint holds one. Returns (state, meta)."""
+        step = self.manager.latest_step() if step is None else step
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_template._replace(key=jax.random.key_data(state_template.key)))
         items = {"state": ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
-        has_buffer = (Path(self.manager.directory) / str(step) / "buffer").exists()
+        has_buffer = buffer is not None and (Path(self.manager.directory) / str(step) / "buffer").exists()
         if has_buffer:
             items["buffer"] = ocp.args.StandardRestore()
         restored = self.manager.restore(step, args=ocp.args.Composite(**items))
@@ -200,9 +255,9 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int
         stop["signal"] = signal.Signals(signum).name
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    log = MetricsLog(run_dir / "metrics.csv")
-    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
     step, episodes = int(meta["env_step"]), int(meta["episodes"])
+    log = MetricsLog(run_dir, resume_step=step if cfg.resume is not None else None)
+    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
@@ -286,10 +341,11 @@ def main() -> int:
 
     try:
         argv = prepare_argv(sys.argv[1:])
+        config_lib.register()
+        check_composition(argv)
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    config_lib.register()
     code = {"rc": 0}
 
     @hydra.main(version_base="1.3", config_path="conf", config_name="config")

@@ -1,6 +1,7 @@
 """The trainer through its real command line, on the real engine, in a subprocess."""
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -8,7 +9,10 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from dacan_jax.train import checkpoint_steps
 
 TINY = ["train.learning_starts=64", "buffer.capacity=1500", "train.log_every_updates=10", "train.batch_size=16"]
 
@@ -22,11 +26,18 @@ def read_rows(run_dir):
         return list(csv.DictReader(f))
 
 
-@pytest.mark.parametrize("experiment", ["defend_the_center", "deadly_corridor"])
-def test_tiny_training_run_writes_metrics_checkpoint_and_plot(tmp_path, experiment):
-    run_dir = tmp_path / "run"
+@pytest.fixture(scope="module", params=["defend_the_center", "deadly_corridor"])
+def tiny_run(request, tmp_path_factory):
+    """A 300-step run through the real CLI on the real engine, shared by the tests below."""
+    experiment = request.param
+    run_dir = tmp_path_factory.mktemp(experiment) / "run"
     result = run_train(f"experiment={experiment}", "train.total_steps=300", "checkpoint.every_steps=200",
                        *TINY, f"hydra.run.dir={run_dir}")
+    return experiment, run_dir, result
+
+
+def test_tiny_training_run_writes_metrics_checkpoint_and_plot(tiny_run):
+    experiment, run_dir, result = tiny_run
     assert result.returncode == 0, result.stderr[-2000:]
     rows = read_rows(run_dir)
     assert list(rows[0].keys())[:7] == ["kind", "step", "wall_time", "episode", "return", "kills", "length"]
@@ -36,9 +47,75 @@ def test_tiny_training_run_writes_metrics_checkpoint_and_plot(tmp_path, experime
     assert train_rows and all(float(r["steps_per_s"]) > 0 and r["critic_loss"] for r in train_rows)
     assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [200, 300]
     assert (run_dir / "learning_curve.png").stat().st_size > 10_000
+    events = list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    assert len(events) == 1 and events[0].stat().st_size > 1000
     assert (run_dir / ".hydra" / "config.yaml").exists()
     assert f"scenario: {experiment}" in (run_dir / ".hydra" / "config.yaml").read_text()
     assert "done: 300 steps" in result.stdout
+
+
+def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
+    import cv2
+
+    _, run_dir, _ = tiny_run
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=2", "video=true"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith(f"evaluating dacan on ") and "at step 300, 2 greedy episodes" in lines[0]
+    assert lines[1].split() == ["mean", "std", "min", "max"]
+    assert [line.split()[0] for line in lines[2:5]] == ["return", "kills", "length"]
+    summary = json.loads((run_dir / "evaluation" / "step_300.json").read_text())
+    assert summary["episodes"] == 2 and summary["checkpoint_step"] == 300
+    returns = [e["return"] for e in summary["per_episode"]]
+    assert summary["return"]["mean"] == pytest.approx(np.mean(returns))
+    assert summary["return"]["min"] == min(returns) and summary["return"]["max"] == max(returns)
+    assert set(summary["kills"]) == {"mean", "std", "min", "max"}
+    video = cv2.VideoCapture(str(run_dir / "evaluation" / "step_300.mp4"))
+    frames = 0
+    while True:
+        ok, frame = video.read()
+        if not ok:
+            break
+        frames += 1
+        assert frame.shape == (120, 160, 3)
+    assert frames == summary["video_frames"] == summary["per_episode"][0]["length"] + 1  # reset frame + one per step
+
+
+def test_evaluate_a_named_checkpoint_as_gif(tiny_run):
+    from PIL import Image
+
+    _, run_dir, _ = tiny_run
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1", "checkpoint=200",
+                             "video=true", "video_format=gif"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "at step 200" in result.stdout.splitlines()[0]
+    assert Image.open(run_dir / "evaluation" / "step_200.gif").n_frames > 1
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["episodes=0"], "episodes=0; it must be a positive integer"),
+        (["checkpoint=7"], "checkpoint=7 is not in"),
+        (["video=maybe"], "video='maybe'; valid: true, false"),
+        (["frames=3"], "unknown argument 'frames=3'; valid: run=..., episodes=..."),
+    ],
+)
+def test_evaluate_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
+    run_dir = tmp_path / "run"
+    (run_dir / "checkpoints" / "100").mkdir(parents=True)
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", *args],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.stderr[-1500:]
+
+
+def test_evaluate_a_run_without_checkpoint_is_one_line(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={tmp_path}"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"error: run={str(tmp_path)!r} has no checkpoint (expected {tmp_path / 'checkpoints'}/<step>/)"
 
 
 def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
@@ -72,6 +149,34 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
     assert max(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == stopped_at + 150
 
 
+def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "dacan_jax.train", "experiment=defend_the_center", "train.total_steps=100000",
+           "checkpoint.every_steps=100", *TINY, f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 180
+        while time.time() < deadline and max(checkpoint_steps(run_dir), default=0) < 200:
+            time.sleep(0.2)
+        time.sleep(0.7)  # part-way between checkpoints, or inside a write
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    last = max(checkpoint_steps(run_dir))
+    assert last >= 200
+
+    result = run_train(f"resume={run_dir}", f"train.total_steps={last + 100}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0] == f"resuming {run_dir} from checkpoint step {last}, writing on into it"
+    assert f"done: {last + 100} steps" in result.stdout
+    rows = read_rows(run_dir)
+    episodes = [r for r in rows if r["kind"] == "episode"]
+    # What the killed run logged after its last checkpoint is replaced by what the resumed run did.
+    assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))
+    steps_logged = [int(r["step"]) for r in rows]
+    assert steps_logged == sorted(steps_logged) and steps_logged[-1] <= last + 100
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -82,6 +187,9 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
         (["train.batch_size=64", "buffer.capacity=32"], "train.batch_size=64 is larger than buffer.capacity=32"),
         (["resume=/nonexistent/run"], "resume='/nonexistent/run' has no checkpoint"),
         (["env.frame_skip=0"], "frame_skip=0; it must be a positive integer"),
+        (["train.total_steps=many"], "train.total_steps='many': Value 'many' of type 'str' could not be converted to Integer"),
+        (["train.totl_steps=5"], "unknown key 'train.totl_steps'; valid keys in train: total_steps, learning_starts,"),
+        (["agent.noise.kind=pink"], "unknown noise kind 'pink'; valid kinds: simplex, gaussian, ou"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):

@@ -1,0 +1,182 @@
+"""Evaluate a trained run: ``python -m dacan_jax.evaluate run=RUN_DIR episodes=N [video=true]``.
+
+Plays ``episodes`` episodes with the greedy policy (argmax discrete action, continuous actions
+without noise) from the newest checkpoint of the run, or from ``checkpoint=STEP``; prints mean,
+std, min and max of return and kills and writes them to ``RUN_DIR/evaluation/step_<STEP>.json``.
+``video=true`` also writes the first episode, from the engine's own screen, to
+``RUN_DIR/evaluation/step_<STEP>.mp4`` (a ``.gif`` with ``video_format=gif``).
+
+Arguments are ``key=value`` like the trainer's: ``run`` (required), ``episodes`` (10),
+``checkpoint`` (newest), ``video`` (false), ``video_format`` (mp4|gif), ``seed`` (10000).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+DEFAULTS = {"run": None, "episodes": "10", "checkpoint": None, "video": "false", "video_format": "mp4", "seed": "10000"}
+
+
+class UsageError(Exception):
+    """Reported in one line, exit code 2."""
+
+
+class LoadedRun(NamedTuple):
+    config: Any  # the run's composed config (an OmegaConf DictConfig over dacan_jax.config.Config)
+    agent: Any
+    state: Any
+    step: int
+    meta: dict
+
+
+def parse_args(argv: list[str]) -> dict:
+    args = dict(DEFAULTS)
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep or key not in DEFAULTS:
+            raise UsageError(f"unknown argument {arg!r}; valid: {', '.join(k + '=...' for k in DEFAULTS)}")
+        args[key] = value
+    if not args["run"]:
+        raise UsageError("run=RUN_DIR is required (a directory written by python -m dacan_jax.train)")
+    for key in ("episodes", "seed") + (("checkpoint",) if args["checkpoint"] is not None else ()):
+        try:
+            args[key] = int(args[key])
+        except ValueError:
+            raise UsageError(f"{key}={args[key]!r}; it must be an integer") from None
+    if args["episodes"] < 1:
+        raise UsageError(f"episodes={args['episodes']}; it must be a positive integer")
+    if args["video"].lower() not in ("true", "false"):
+        raise UsageError(f"video={args['video']!r}; valid: true, false")
+    args["video"] = args["video"].lower() == "true"
+    if args["video_format"] not in ("mp4", "gif"):
+        raise UsageError(f"video_format={args['video_format']!r}; valid: mp4, gif")
+    return args
+
+
+def load_config(run_dir: Path):
+    """The run's composed config, checked against the structured schema."""
+    from omegaconf import OmegaConf
+
+    from dacan_jax.config import Config
+
+    path = run_dir / ".hydra" / "config.yaml"
+    if not path.exists():
+        raise UsageError(f"run={str(run_dir)!r} has no {path.relative_to(run_dir)}; is it a dacan_jax.train run directory?")
+    return OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(path))
+
+
+def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
+    """Build the run's agent and restore its state from checkpoint ``step`` (default: the newest).
+
+    The replay buffer is not loaded. Usable from a notebook: ``load_run("runs/...").state``.
+    """
+    import jax
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.agents import make
+    from dacan_jax.envs import EnvSpec
+    from dacan_jax.train import Checkpointer, checkpoint_steps
+
+    run_dir = Path(run_dir).resolve()
+    steps = checkpoint_steps(run_dir)
+    if not steps:
+        raise UsageError(f"run={str(run_dir)!r} has no checkpoint (expected {run_dir / 'checkpoints'}/<step>/)")
+    if step is not None and step not in steps:
+        raise UsageError(f"checkpoint={step} is not in {run_dir / 'checkpoints'}; valid: {', '.join(map(str, steps))}")
+    cfg = load_config(run_dir)
+    env_config = config_lib.to_env_config(cfg.env, cfg.seed)
+    spec = EnvSpec((env_config.frame_height, env_config.frame_width, env_config.frame_stack),
+                   len(env_config.resolved_discrete_actions()), env_config.num_continuous)
+    agent = make(cfg.agent.name, spec, config_lib.to_agent_config(cfg.agent))
+    template = agent.init(jax.random.key(0))
+    checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
+    try:
+        state, meta = checkpointer.restore(template, buffer=None, step=step)
+    except Exception as error:
+        raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
+                         f"{str(error).splitlines()[0] if str(error) else ''}") from None
+    return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
+
+
+def summarise(results: list[dict]) -> dict:
+    summary = {"episodes": len(results)}
+    for key in ("return", "kills", "length"):
+        values = np.asarray([r[key] for r in results if key in r], dtype=np.float64)
+        if values.size:
+            summary[key] = {"mean": float(values.mean()), "std": float(values.std()),
+                            "min": float(values.min()), "max": float(values.max())}
+    return summary
+
+
+def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """mp4 through OpenCV's writer, gif through Pillow (a matplotlib dependency)."""
+    if path.suffix == ".gif":
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in frames]
+        images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+        return
+    import cv2
+
+    height, width = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+    if not writer.isOpened():
+        raise RuntimeError(f"OpenCV cannot write {path}; try video_format=gif")
+    for frame in frames:
+        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    writer.release()
+
+
+def evaluate(args: dict) -> int:
+    from dacan_jax import config as config_lib
+    from dacan_jax.envs import HybridDoomEnv
+    from dacan_jax.loop import greedy_episodes
+
+    run_dir = Path(args["run"]).resolve()
+    run = load_run(run_dir, args["checkpoint"])
+    env_config = config_lib.to_env_config(run.config.env, args["seed"])
+    print(f"evaluating {run.config.agent.name} on {env_config.scenario} from {run_dir} at step {run.step}, "
+          f"{args['episodes']} greedy episodes", flush=True)
+    env = HybridDoomEnv(env_config, render_mode="rgb_array")
+    try:
+        results, frames = greedy_episodes(env, run.agent, run.state, args["episodes"], seed=args["seed"],
+                                          record_first=args["video"])
+    finally:
+        env.close()
+    summary = {"run": str(run_dir), "checkpoint_step": run.step, "seed": args["seed"], **summarise(results),
+               "per_episode": results}
+    out_dir = run_dir / "evaluation"
+    out_dir.mkdir(exist_ok=True)
+    if args["video"]:
+        video = out_dir / f"step_{run.step}.{args['video_format']}"
+        fps = 35 / env_config.frame_skip  # ViZDoom runs at 35 tics a second; one frame per agent step
+        write_video(frames, video, fps)
+        summary["video"] = str(video)
+        summary["video_frames"] = len(frames)
+    (out_dir / f"step_{run.step}.json").write_text(json.dumps(summary, indent=2))
+    print(f"{'':8}{'mean':>9}{'std':>9}{'min':>9}{'max':>9}")
+    for key in ("return", "kills", "length"):
+        if key in summary:
+            s = summary[key]
+            print(f"{key:8}{s['mean']:9.2f}{s['std']:9.2f}{s['min']:9.2f}{s['max']:9.2f}")
+    print(f"wrote {out_dir / f'step_{run.step}.json'}" + (f" and {summary['video']} ({len(frames)} frames)" if args["video"] else ""))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.getLogger("absl").setLevel(logging.WARNING)
+    try:
+        return evaluate(parse_args(sys.argv[1:] if argv is None else argv))
+    except (UsageError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""The trainer's orbax checkpoints, in process on real files: what is restored is what was saved."""
+
+import chex
+import jax
+import numpy as np
+
+from dacan_jax.agents import DacanConfig, make
+from dacan_jax.envs import EnvSpec
+from dacan_jax.replay import ReplayBuffer
+from dacan_jax.train import Checkpointer, checkpoint_steps
+
+FRAME, STACK, N = (36, 36), 2, 2
+
+
+def filled_buffer(seed, transitions=300):
+    rng = np.random.default_rng(seed)
+    buffer = ReplayBuffer(200, FRAME, STACK, N, seed=seed)  # wraps around
+    frame = rng.integers(0, 256, FRAME, dtype=np.uint8)
+    for t in range(transitions):
+        nxt = rng.integers(0, 256, FRAME, dtype=np.uint8)
+        end = t % 37 == 36
+        buffer.add(frame, int(rng.integers(3)), rng.uniform(-1, 1, N).astype(np.float32), float(rng.normal()),
+                   end and t % 2 == 0, end and t % 2 == 1, nxt)
+        frame = rng.integers(0, 256, FRAME, dtype=np.uint8) if end else nxt
+    return buffer
+
+
+def trained_state(agent, buffer, updates=3):
+    state = agent.init(jax.random.key(0))
+    for _ in range(updates):  # moves params, targets, Adam moments, step and key off their initial values
+        state, _ = agent.update_step(state, buffer.sample(8))
+    return state
+
+
+def as_data(state):
+    return state._replace(key=jax.random.key_data(state.key))
+
+
+def test_restored_state_and_buffer_equal_the_saved_ones_leaf_by_leaf(tmp_path):
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    buffer = filled_buffer(seed=0)
+    state = trained_state(agent, buffer)
+    meta = {"env_step": 300, "episodes": 8, "wall_time": 12.5}
+    Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).save(300, state, buffer, meta)
+
+    template = agent.init(jax.random.key(99))  # different values, same structure
+    fresh = ReplayBuffer(200, FRAME, STACK, N, seed=123)
+    restored, restored_meta = Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).restore(template, fresh)
+
+    chex.assert_trees_all_equal(as_data(restored), as_data(state))  # every param, target, moment, counter, key
+    chex.assert_trees_all_equal_dtypes(as_data(restored), as_data(state))
+    assert {k: restored_meta[k] for k in meta} == meta
+    saved = buffer.state_dict()
+    assert saved["counters"]["in_episode"]  # saved mid-episode: the resumed run starts a new one, so
+    expected = dict(saved["arrays"], has_transition=saved["arrays"]["has_transition"].copy())
+    expected["has_transition"][(buffer.total - 1) % buffer.capacity] = False  # the cut transition is dropped
+    for name, array in expected.items():
+        np.testing.assert_array_equal(fresh.state_dict()["arrays"][name], array, err_msg=name)
+    assert fresh.state_dict()["counters"] == dict(saved["counters"], in_episode=False)
+    chex.assert_trees_all_equal(fresh.sample(16)._asdict(), buffer.sample(16)._asdict())  # same sampling stream
+    # The restored state trains on exactly like the saved one.
+    batch = buffer.sample(8)
+    state_a, _ = agent.pure_update_step(restored, batch)
+    state_b, _ = agent.pure_update_step(state, batch)
+    chex.assert_trees_all_close(as_data(state_a), as_data(state_b), rtol=0, atol=0)
+
+
+def test_small_checkpoint_without_buffer_and_keep_last_k(tmp_path):
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    buffer = filled_buffer(seed=1)
+    state = trained_state(agent, buffer, updates=1)
+    checkpointer = Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=False)
+    for step in (100, 200, 300):
+        checkpointer.save(step, state, buffer, {"env_step": step, "episodes": 0, "wall_time": 0.0})
+    assert checkpoint_steps(tmp_path) == [200, 300]
+    assert not (tmp_path / "checkpoints" / "300" / "buffer").exists()
+    fresh = ReplayBuffer(200, FRAME, STACK, N, seed=5)
+    restored, meta = checkpointer.restore(agent.init(jax.random.key(1)), fresh)
+    assert meta["env_step"] == 300 and fresh.total == 0  # the buffer stays empty
+    chex.assert_trees_all_equal(as_data(restored), as_data(state))
+
+
+def test_an_unfinished_write_leaves_the_previous_checkpoint_restorable(tmp_path):
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    buffer = filled_buffer(seed=2)
+    state = trained_state(agent, buffer, updates=1)
+    Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).save(100, state, buffer, {"env_step": 100, "episodes": 0, "wall_time": 0.0})
+    # What a process killed mid-write leaves: orbax writes into a temporary directory and renames
+    # it only when every item is on disk.
+    partial = tmp_path / "checkpoints" / "200.orbax-checkpoint-tmp-1234567"
+    (partial / "state").mkdir(parents=True)
+    (partial / "state" / "half_written").write_bytes(b"\0" * 100)
+    assert checkpoint_steps(tmp_path) == [100]
+    restored, meta = Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).restore(agent.init(jax.random.key(1)))
+    assert meta["env_step"] == 100
+    chex.assert_trees_all_equal(as_data(restored), as_data(state))
