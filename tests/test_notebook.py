@@ -1,0 +1,18 @@
+"""The quickstart notebook runs to the end (with a tiny budget), so it cannot rot."""
+
+import os
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+
+NOTEBOOK = Path(__file__).parent.parent / "notebooks" / "quickstart.ipynb"
+
+
+def test_quickstart_notebook_runs_to_the_end(monkeypatch, tmp_path):
+    monkeypatch.setenv("QUICKSTART_STEPS", "200")
+    notebook = nbformat.read(NOTEBOOK, as_version=4)
+    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    outputs = "".join(o.get("text", "") for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs)
+    assert "200 steps" in outputs and "greedy return: mean" in outputs
+    assert not [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs if o.output_type == "error"]
