@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from dacan_jax.train import checkpoint_steps
@@ -160,8 +161,11 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
             time.sleep(0.2)
         time.sleep(0.7)  # part-way between checkpoints, or inside a write
     finally:
+        engines = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=60)
+        for engine in engines:  # a SIGKILLed trainer cannot end its ViZDoom engine process
+            engine.kill()
     last = max(checkpoint_steps(run_dir))
     assert last >= 200
 

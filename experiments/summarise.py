@@ -1,0 +1,57 @@
+"""Summarise a finished run into ``experiments/results/<name>/``: ``python experiments/summarise.py RUN_DIR NAME``.
+
+Copies the run's ``metrics.csv``, ``learning_curve.png``, composed config and the newest evaluation JSON,
+and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
+steps per second (wall clock, including start-up, evaluation-free), and mean return and kills over the
+last 100 training episodes (with exploration noise).
+"""
+
+import csv
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def summarise(run_dir: Path) -> dict:
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    episodes = [r for r in rows if r["kind"] == "episode"]
+    last = episodes[-100:]
+    steps, wall = int(rows[-1]["step"]), float(rows[-1]["wall_time"])
+    return {
+        "run": str(run_dir),
+        "agent_steps": steps,
+        "episodes": len(episodes),
+        "wall_time_s": round(wall, 1),
+        "agent_steps_per_s": round(steps / wall, 1),
+        "last_100_episodes": {
+            "mean_return": round(float(np.mean([float(r["return"]) for r in last])), 3),
+            "mean_kills": round(float(np.mean([float(r["kills"]) for r in last])), 3),
+            "std_kills": round(float(np.std([float(r["kills"]) for r in last])), 3),
+        },
+        "first_100_episodes_mean_kills": round(float(np.mean([float(r["kills"]) for r in episodes[:100]])), 3),
+    }
+
+
+def main() -> None:
+    run_dir, name = Path(sys.argv[1]), sys.argv[2]
+    out = Path(__file__).parent / "results" / name
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarise(run_dir)
+    evaluations = sorted((run_dir / "evaluation").glob("step_*.json"), key=lambda p: int(p.stem.split("_")[1]))
+    if evaluations:
+        evaluation = json.loads(evaluations[-1].read_text())
+        summary["greedy_evaluation"] = {k: evaluation[k] for k in ("checkpoint_step", "episodes", "return", "kills", "length")}
+        shutil.copy(evaluations[-1], out / "evaluation.json")
+    for source, target in (("metrics.csv", "metrics.csv"), ("learning_curve.png", "learning_curve.png"),
+                           (".hydra/config.yaml", "config.yaml")):
+        shutil.copy(run_dir / source, out / target)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()
