@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import List, Optional
+import typing
+from typing import Any, List, Optional
 
 from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
 
-from dacan_jax.agents import DacanConfig
+from dacan_jax.agents import REGISTRY
 from dacan_jax.envs import DoomEnvConfig
 from dacan_jax.noise import NoiseConfig
 
@@ -30,6 +32,9 @@ class EnvConf:
     frame_height: int = 80
     frame_width: int = 80
     episode_timeout: Optional[int] = None
+    discretised_turns: Optional[List[float]] = None  # DDQN's turn offsets in degrees (deadly_corridor: 6)
+    discretised_turn_step: Optional[float] = None  # or every multiple of this step (defend_the_center: 0.1)
+    turn_combine: str = "union"
 
 
 @dataclass
@@ -41,20 +46,25 @@ class NoiseConf:
     ou_dt: float = 1.0
 
 
-@dataclass
-class AgentConf:
-    name: str = "dacan"
-    gamma: float = 0.99
-    tau: float = 0.005
-    critic_learning_rate: float = 2.5e-4
-    actor_learning_rate: float = 2.5e-4
-    max_grad_norm: Optional[float] = 10.0
-    entropy_coef: float = 0.0
-    discrete_epsilon: float = 0.1
-    shared_torso: bool = True
-    torso_features: int = 1568
-    actor_to_critic: int = 1568
-    noise: NoiseConf = field(default_factory=NoiseConf)
+def agent_schema(name: str, library_config: type) -> type:
+    """The structured config of agent ``name``: its library config's fields (``DacanConfig``, ...),
+    typed for OmegaConf, plus ``name``. Generated, so the CLI and the library cannot drift apart."""
+    hints = typing.get_type_hints(library_config)
+    fields = [("name", str, field(default=name))]
+    for f in dataclasses.fields(library_config):
+        hint = hints[f.name]
+        args = typing.get_args(hint)
+        if hint is NoiseConfig:
+            fields.append((f.name, NoiseConf, field(default_factory=NoiseConf)))
+            continue
+        if type(None) in args:  # ``float | None`` -> Optional[float]
+            hint = Optional[next(a for a in args if a is not type(None))]
+        fields.append((f.name, hint, field(default=f.default)))
+    return dataclasses.make_dataclass(f"{library_config.__name__[:-len('Config')]}Conf", fields)
+
+
+AGENT_SCHEMAS = {name: agent_schema(name, config_cls) for name, (_, config_cls) in REGISTRY.items()}
+AgentConf = AGENT_SCHEMAS["dacan"]
 
 
 @dataclass
@@ -83,26 +93,38 @@ class Config:
     seed: int = 0
     resume: Optional[str] = None
     env: EnvConf = field(default_factory=EnvConf)
-    agent: AgentConf = field(default_factory=AgentConf)
+    agent: Any = MISSING  # one of AGENT_SCHEMAS, chosen by the agent group's YAML
     train: TrainConf = field(default_factory=TrainConf)
     buffer: BufferConf = field(default_factory=BufferConf)
     checkpoint: CheckpointConf = field(default_factory=CheckpointConf)
 
 
 def register() -> None:
-    ConfigStore.instance().store(name="base_config", node=Config)
+    store = ConfigStore.instance()
+    store.store(name="base_config", node=Config)
+    for name, schema in AGENT_SCHEMAS.items():  # agent/<name>.yaml lists ``<name>_schema`` in its defaults
+        store.store(group="agent", name=f"{name}_schema", node=schema)
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
-    actions = None if env.discrete_actions is None else tuple(env.discrete_actions)
-    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf) if f.name != "discrete_actions"}
-    return DoomEnvConfig(discrete_actions=actions, seed=seed, **fields)
+    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf)}
+    for name in ("discrete_actions", "discretised_turns"):
+        fields[name] = None if fields[name] is None else tuple(fields[name])
+    return DoomEnvConfig(seed=seed, **fields)
 
 
-def to_agent_config(agent: AgentConf) -> DacanConfig:
-    fields = {f.name: getattr(agent, f.name) for f in dataclasses.fields(AgentConf) if f.name not in ("name", "noise")}
-    noise = NoiseConfig(**{f.name: getattr(agent.noise, f.name) for f in dataclasses.fields(NoiseConf)})
-    return DacanConfig(noise=noise, **fields)
+def to_agent_config(agent):
+    """The library config (``DacanConfig``, ``DdqnConfig``, ...) of the composed ``agent`` node."""
+    if agent.name not in REGISTRY:
+        raise ValueError(f"unknown agent name {agent.name!r}; valid: {', '.join(REGISTRY)}")
+    config_cls = REGISTRY[agent.name][1]
+    values = {}
+    for f in dataclasses.fields(config_cls):
+        value = getattr(agent, f.name)
+        if f.name == "noise":
+            value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConf)})
+        values[f.name] = value
+    return config_cls(**values)
 
 
 def validate(cfg: Config) -> None:

@@ -80,7 +80,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
 
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
-    from dacan_jax.envs import EnvSpec
+    from dacan_jax.envs import doom_spec
     from dacan_jax.train import Checkpointer, checkpoint_steps
 
     run_dir = Path(run_dir).resolve()
@@ -90,10 +90,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     if step is not None and step not in steps:
         raise UsageError(f"checkpoint={step} is not in {run_dir / 'checkpoints'}; valid: {', '.join(map(str, steps))}")
     cfg = load_config(run_dir)
-    env_config = config_lib.to_env_config(cfg.env, cfg.seed)
-    spec = EnvSpec((env_config.frame_height, env_config.frame_width, env_config.frame_stack),
-                   len(env_config.resolved_discrete_actions()), env_config.num_continuous)
-    agent = make(cfg.agent.name, spec, config_lib.to_agent_config(cfg.agent))
+    agent = make(cfg.agent.name, doom_spec(config_lib.to_env_config(cfg.env, cfg.seed)), config_lib.to_agent_config(cfg.agent))
     template = agent.init(jax.random.key(0))
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
     try:

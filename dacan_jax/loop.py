@@ -31,7 +31,7 @@ def act_and_store(agent: Agent, state: Any, env: gym.Env, buffer: ReplayBuffer, 
     """One exploring agent step: the jitted ``act`` (the only device fetch), ``env.step``, ``buffer.add``."""
     action, noise_state = agent.act(state, obs, noise_state, key, True)
     discrete, continuous = int(action.discrete), np.asarray(action.continuous)
-    next_obs, reward, terminated, truncated, info = env.step((discrete, continuous))
+    next_obs, reward, terminated, truncated, info = env.step(agent.to_env_action(discrete, continuous))
     buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
     return StepResult(next_obs, reward, terminated, truncated, info, noise_state)
 
@@ -114,7 +114,7 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
         done, total, length = False, 0.0, 0
         while not done:
             action, noise_state = agent.act(state, obs, noise_state, key, False)
-            obs, reward, terminated, truncated, info = env.step((int(action.discrete), np.asarray(action.continuous)))
+            obs, reward, terminated, truncated, info = env.step(agent.to_env_action(int(action.discrete), np.asarray(action.continuous)))
             total += float(reward)
             length += 1
             done = terminated or truncated

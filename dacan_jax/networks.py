@@ -142,3 +142,61 @@ class HybridNetworks:
         """(B, n): actor j's tanh output in column j."""
         per_actor = jax.vmap(self.continuous_actor.apply, in_axes=(0, None))(continuous_params, actor_input)
         return jnp.moveaxis(per_actor, 0, -1)
+
+
+class QNetwork(nn.Module):
+    """DQN's network: the base network, then one linear Q value per discrete action."""
+
+    num_actions: int
+    torso_features: int = 1568
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return nn.Dense(self.num_actions, kernel_init=xavier)(BaseNetwork(self.torso_features)(obs))
+
+
+class ActorCriticParams(NamedTuple):
+    critic: dict
+    actors: dict  # every leaf has a leading axis of size m, one per actor
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorCriticNetworks:
+    """A critic Q(s, a) over m continuous actions (one scalar) and m stacked tanh actors: DDPG's
+    networks for m = 1, MADDPG's for m actions. ``shared_torso`` as in :class:`HybridNetworks`."""
+
+    num_actions: int
+    shared_torso: bool = True
+    torso_features: int = 1568
+    actor_to_critic: int = 1568
+
+    @property
+    def critic(self) -> Critic:
+        return Critic(1, self.torso_features, self.actor_to_critic)
+
+    @property
+    def actor(self) -> ContinuousActor:
+        return ContinuousActor(not self.shared_torso, self.torso_features)
+
+    def init(self, key: jax.Array, obs_shape: tuple[int, ...]) -> ActorCriticParams:
+        k_critic, k_actors = jax.random.split(key)
+        obs = jnp.zeros((1, *obs_shape), jnp.uint8)
+        critic = self.critic.init(k_critic, obs, jnp.zeros((1, self.num_actions), jnp.float32))
+        actor_input = self.critic.apply(critic, obs, method=Critic.features) if self.shared_torso else obs
+        actors = jax.vmap(self.actor.init, in_axes=(0, None))(jax.random.split(k_actors, self.num_actions), actor_input)
+        return ActorCriticParams(critic, actors)
+
+    def features(self, critic_params, obs: jax.Array) -> jax.Array:
+        return self.critic.apply(critic_params, obs, method=Critic.features)
+
+    def q_value(self, critic_params, features: jax.Array, actions: jax.Array) -> jax.Array:
+        """(B,) Q(s, a) from the critic's features and (B, m) actions."""
+        return self.critic.apply(critic_params, features, actions, method=Critic.q_from_features)[..., 0]
+
+    def actor_input(self, features: jax.Array, obs: jax.Array) -> jax.Array:
+        return jax.lax.stop_gradient(features) if self.shared_torso else obs
+
+    def actions(self, actor_params, actor_input: jax.Array) -> jax.Array:
+        """(B, m): actor j's tanh output in column j."""
+        per_actor = jax.vmap(self.actor.apply, in_axes=(0, None))(actor_params, actor_input)
+        return jnp.moveaxis(per_actor, 0, -1)

@@ -27,9 +27,12 @@ import yaml
 CONF_DIR = Path(__file__).parent / "conf"
 CSV_FIELDS = (
     "kind", "step", "wall_time", "episode", "return", "kills", "length", "updates", "critic_loss",
-    "continuous_actor_loss", "discrete_actor_loss", "q_mean", "advantage_mean", "entropy", "steps_per_s",
+    "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean", "advantage_mean", "entropy",
+    "epsilon", "steps_per_s",
 )
-LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "q_mean", "advantage_mean", "entropy")
+# Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
+LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",
+                  "advantage_mean", "entropy", "epsilon")
 
 
 class UsageError(Exception):
@@ -75,8 +78,6 @@ def check_composition(argv: list[str]) -> None:
     import hydra
     from omegaconf import OmegaConf
 
-    from dacan_jax.config import Config
-
     try:
         with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             hydra.compose("config", overrides=argv)
@@ -88,9 +89,15 @@ def check_composition(argv: list[str]) -> None:
         first = (str(cause).splitlines() or [""])[0]
         if key and type(cause).__name__ in ("ConfigAttributeError", "ConfigKeyError"):
             parent, _, name = key.rpartition(".")
-            node = OmegaConf.select(OmegaConf.structured(Config), parent) if parent else OmegaConf.structured(Config)
             where = f"in {parent}" if parent else "at the top level"
-            raise UsageError(f"unknown key {key!r}; valid keys {where}: {', '.join(node.keys())}") from None
+            try:  # the valid keys: compose again without the bad override and look there
+                with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                    composed = hydra.compose("config", overrides=[a for a in argv if not a.lstrip("+~").startswith(key + "=")])
+                node = OmegaConf.select(composed, parent) if parent else composed
+                valid = f"; valid keys {where}: {', '.join(node.keys())}"
+            except Exception:
+                valid = ""
+            raise UsageError(f"unknown key {key!r}{valid}") from None
         if key:
             value = next((a.split("=", 1)[1] for a in argv if a.startswith(key + "=")), None)
             raise UsageError(f"{key}={value!r}: {first}" if value is not None else f"{key}: {first}") from None
@@ -182,7 +189,8 @@ class Checkpointer:
         if self.save_buffer:
             buffer_state = buffer.state_dict()
             meta = dict(meta, buffer_counters=buffer_state["counters"], buffer_rng=buffer_state["rng_state"])
-            items["buffer"] = ocp.args.StandardSave(buffer_state["arrays"])
+            # Orbax cannot write zero-size arrays (DDQN stores no continuous action): they are rebuilt.
+            items["buffer"] = ocp.args.StandardSave({k: v for k, v in buffer_state["arrays"].items() if v.size})
         items["meta"] = ocp.args.JsonSave(meta)
         self.manager.save(step, args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
@@ -201,16 +209,16 @@ class Checkpointer:
         state = state._replace(key=jax.random.wrap_key_data(state.key))
         meta = restored["meta"]
         if has_buffer:
-            buffer.load_state_dict(
-                {"arrays": restored["buffer"], "counters": meta["buffer_counters"], "rng_state": meta["buffer_rng"]}
-            )
+            empty = {k: v for k, v in buffer.state_dict()["arrays"].items() if not v.size}
+            buffer.load_state_dict({"arrays": {**empty, **restored["buffer"]}, "counters": meta["buffer_counters"],
+                                    "rng_state": meta["buffer_rng"]})
         return state, meta
 
 
 def train(cfg, run_dir: Path) -> int:
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
-    from dacan_jax.envs import HybridDoomEnv, spec_from_env
+    from dacan_jax.envs import HybridDoomEnv, doom_spec
     from dacan_jax.replay import ReplayBuffer
 
     # Hydra routes INFO logs to the console: orbax logs every file it renames, jax its backends.
@@ -224,12 +232,13 @@ def train(cfg, run_dir: Path) -> int:
     else:
         print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
 
-    env = HybridDoomEnv(config_lib.to_env_config(cfg.env, cfg.seed))
+    env_config = config_lib.to_env_config(cfg.env, cfg.seed)
+    agent = make(cfg.agent.name, doom_spec(env_config), config_lib.to_agent_config(cfg.agent))  # before the engine
+    env = HybridDoomEnv(env_config)
     try:
-        agent = make(cfg.agent.name, spec_from_env(env), config_lib.to_agent_config(cfg.agent))
         state = agent.init(jax.random.key(cfg.seed))
-        buffer = ReplayBuffer(cfg.buffer.capacity, env.observation_space.shape[:2], cfg.env.frame_stack,
-                              env.num_continuous, seed=cfg.seed)
+        buffer = ReplayBuffer(cfg.buffer.capacity, (env_config.frame_height, env_config.frame_width),
+                              env_config.frame_stack, agent.action_spec.num_continuous, seed=cfg.seed)
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:
             try:
@@ -306,7 +315,7 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int
                         now = time.perf_counter()
                         rate = (step - rate_step) / max(now - rate_time, 1e-9)
                         rate_step, rate_time = step, now
-                        values = {k: float(metrics[k]) for k in LOGGED_METRICS}  # the only device fetch
+                        values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # the only device fetch
                         log.write(kind="train", step=step, wall_time=wall(), updates=int(state.step), steps_per_s=rate, **values)
                         line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
                                 f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")

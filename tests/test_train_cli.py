@@ -213,3 +213,21 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
     assert result.returncode == 2
     assert "error: cannot restore the checkpoint" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("agent, experiment", [("ddqn", "defend_the_center"), ("ddpg", "deadly_corridor"),
+                                               ("maddpg", "defend_the_center"), ("nnc", "deadly_corridor")])
+def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint(tmp_path, agent, experiment):
+    run_dir = tmp_path / "run"
+    result = run_train(f"agent={agent}", f"experiment={experiment}", "train.total_steps=200", "checkpoint.every_steps=200",
+                       *TINY, f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0].startswith(f"training {agent} on {experiment}")
+    assert checkpoint_steps(run_dir) == [200]
+    assert any(r["kind"] == "train" and r["critic_loss"] for r in read_rows(run_dir))
+    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
+                                capture_output=True, text=True, timeout=300)
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    assert evaluation.stdout.splitlines()[0].startswith(f"evaluating {agent} on {experiment}")
+    summary = json.loads((run_dir / "evaluation" / "step_200.json").read_text())
+    assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0

@@ -10,13 +10,21 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from dacan_jax.agents.base import Action, Agent, OnlineAndTarget
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget
 from dacan_jax.agents.dacan import DacanConfig, DacanState, make_dacan
+from dacan_jax.agents.ddpg import DdpgConfig, DdpgState, make_ddpg
+from dacan_jax.agents.ddqn import DdqnConfig, DdqnState, make_ddqn
+from dacan_jax.agents.maddpg import MaddpgConfig, make_maddpg
+from dacan_jax.agents.nnc import NncConfig, NncState, make_nnc
 from dacan_jax.envs.spec import EnvSpec
 
 # name -> (factory, default config class). Baselines register here too.
 REGISTRY: dict[str, tuple[Callable[[EnvSpec, Any], Agent], type]] = {
     "dacan": (make_dacan, DacanConfig),
+    "ddqn": (make_ddqn, DdqnConfig),
+    "ddpg": (make_ddpg, DdpgConfig),
+    "maddpg": (make_maddpg, MaddpgConfig),
+    "nnc": (make_nnc, NncConfig),
 }
 
 
@@ -31,4 +39,8 @@ def make(name: str, env_spec: EnvSpec, config: Any | None = None) -> Agent:
     return factory(env_spec, config)
 
 
-__all__ = ["REGISTRY", "Action", "Agent", "DacanConfig", "DacanState", "OnlineAndTarget", "make", "make_dacan"]
+__all__ = [
+    "REGISTRY", "Action", "ActionSpec", "Agent", "DacanConfig", "DacanState", "DdpgConfig", "DdpgState", "DdqnConfig",
+    "DdqnState", "MaddpgConfig", "NncConfig", "NncState", "OnlineAndTarget", "make", "make_dacan", "make_ddpg",
+    "make_ddqn", "make_maddpg", "make_nnc",
+]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any, Callable, Generic, NamedTuple, TypeVar
 
 import jax
+import numpy as np
 import optax
 
 T = TypeVar("T")
@@ -20,6 +21,17 @@ class Action(NamedTuple):
     continuous: jax.Array  # (n,) float32 in [-1, 1]
 
 
+class ActionSpec(NamedTuple):
+    """The action an agent emits and learns from, which is what the replay buffer stores."""
+
+    num_discrete: int  # its discrete index lies in 0..num_discrete-1 (1 when it has none)
+    num_continuous: int  # its continuous vector's length (0 when it has none)
+
+
+def identity_env_action(discrete: int, continuous: np.ndarray) -> tuple[int, np.ndarray]:
+    return discrete, continuous
+
+
 class Agent(NamedTuple):
     """What ``dacan_jax.agents.make`` returns.
 
@@ -29,6 +41,10 @@ class Agent(NamedTuple):
       unbatched observation; ``explore=False`` is the greedy policy.
     - ``update_step(state, batch) -> (state, metrics)``, jitted, with the state donated.
     - ``pure_update_step``: the same function before ``jax.jit``, for tests and composition.
+    - ``action_spec``: the shape of the agent's own action (what the replay buffer stores), and
+      ``to_env_action(discrete, continuous) -> (a_d, a_c)`` maps it, on the host, to the hybrid
+      environment's action: the identity for DACAN, a table of discretised turns for DDQN, the
+      threshold mapping of buttons for DDPG and MADDPG.
     """
 
     name: str
@@ -39,6 +55,8 @@ class Agent(NamedTuple):
     act: Callable[..., tuple[Action, Any]]
     update_step: Callable[[Any, Any], tuple[Any, dict]]
     pure_update_step: Callable[[Any, Any], tuple[Any, dict]]
+    action_spec: ActionSpec
+    to_env_action: Callable[[int, np.ndarray], tuple[int, np.ndarray]] = identity_env_action
 
 
 def polyak(online: T, target: T, tau: float) -> T:

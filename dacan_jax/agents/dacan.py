@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
 from dacan_jax.noise import NoiseConfig, make_noise
@@ -276,4 +276,5 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         act=jax.jit(act),
         update_step=jax.jit(update_step, donate_argnums=0),
         pure_update_step=update_step,
+        action_spec=ActionSpec(env_spec.num_discrete, env_spec.num_continuous),
     )

@@ -9,6 +9,7 @@ from dacan_jax.envs.vizdoom_env import (
     DoomEnvConfig,
     HybridDoomEnv,
     available_scenarios,
+    doom_spec,
     make_turn_actions,
 )
 
@@ -21,6 +22,7 @@ __all__ = [
     "HybridDoomEnv",
     "HybridProbeEnv",
     "available_scenarios",
+    "doom_spec",
     "make_turn_actions",
     "spec_from_env",
     "spec_from_spaces",

@@ -76,6 +76,17 @@ class DoomEnvConfig:
     screen_resolution: str = "RES_160X120"
     episode_timeout: int | None = None  # in tics; None keeps the scenario's own.
     seed: int | None = None
+    # For discrete-only agents (DDQN): turn offsets in degrees per tic, either listed or as every
+    # multiple of a step in [-max_turn_degrees, max_turn_degrees] but 0; combined by union or product.
+    discretised_turns: tuple[float, ...] | None = None
+    discretised_turn_step: float | None = None
+    turn_combine: str = "union"
+
+    def resolved_discretised_turns(self) -> tuple[float, ...] | None:
+        if self.discretised_turn_step is not None:
+            count = int(round(self.max_turn_degrees / self.discretised_turn_step))
+            return tuple(round(i * self.discretised_turn_step, 6) for i in range(-count, count + 1) if i != 0)
+        return None if self.discretised_turns is None else tuple(float(t) for t in self.discretised_turns)
 
     def resolved_discrete_actions(self) -> tuple[str, ...]:
         if self.discrete_actions is not None:
@@ -110,8 +121,26 @@ class DoomEnvConfig:
         if not hasattr(vzd.ScreenResolution, self.screen_resolution):
             valid = [r for r in dir(vzd.ScreenResolution) if r.startswith("RES_")]
             raise ValueError(f"unknown screen_resolution {self.screen_resolution!r}; valid: {', '.join(valid)}")
+        if self.discretised_turns is not None and self.discretised_turn_step is not None:
+            raise ValueError("give discretised_turns or discretised_turn_step, not both")
+        if self.discretised_turn_step is not None and not 0 < self.discretised_turn_step <= self.max_turn_degrees:
+            raise ValueError(f"discretised_turn_step={self.discretised_turn_step!r}; it must lie in (0, max_turn_degrees={self.max_turn_degrees}]")
+        bad = [t for t in self.discretised_turns or () if not np.isfinite(t) or abs(t) > self.max_turn_degrees or t == 0]
+        if bad:
+            raise ValueError(f"discretised_turns {bad} must be non-zero and within +-max_turn_degrees={self.max_turn_degrees}")
+        if self.turn_combine not in ("union", "product"):
+            raise ValueError(f"turn_combine={self.turn_combine!r}; valid: union, product")
         if self.episode_timeout is not None and self.episode_timeout < 1:
             raise ValueError(f"episode_timeout={self.episode_timeout!r}; it must be a positive number of tics or None")
+
+
+def doom_spec(config: DoomEnvConfig):
+    """The :class:`EnvSpec` of ``HybridDoomEnv(config)``, without starting an engine."""
+    from dacan_jax.envs.spec import EnvSpec
+
+    return EnvSpec((config.frame_height, config.frame_width, config.frame_stack), len(config.resolved_discrete_actions()),
+                   config.num_continuous, config.resolved_discrete_actions(), config.max_turn_degrees,
+                   config.resolved_discretised_turns(), config.turn_combine)
 
 
 def _resize(screen: np.ndarray, height: int, width: int) -> np.ndarray:

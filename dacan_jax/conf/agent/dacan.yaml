@@ -1,4 +1,7 @@
 # DACAN with the defaults that learn; every departure from section 10 is in the README's Faithfulness.
+defaults:
+  - dacan_schema
+  - _self_
 name: dacan
 gamma: 0.99
 tau: 0.005  # paper: 0.001

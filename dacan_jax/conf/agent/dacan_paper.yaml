@@ -1,4 +1,7 @@
 # DACAN exactly as section 10 gives it (learning rate 1e-7, tau 0.001, simplex noise, no clipping).
+defaults:
+  - dacan_schema
+  - _self_
 name: dacan
 gamma: 0.99
 tau: 0.001

@@ -1,0 +1,188 @@
+"""DDPG (Lillicrap et al. 2016), one independent actor-critic per action (paper section 6).
+
+Every button (Shoot, Walk, ...) and every continuous action (turn) gets its own DDPG: a critic
+Q_j(s, a_j) that sees only its own action and a tanh actor mu_j(s). The m = buttons + n pairs are
+one pytree with a leading axis m, initialised and trained with ``vmap``. Button values map to the
+discrete action by the threshold f(x) = pressed if x > 0 (:class:`~dacan_jax.agents.action_maps.ButtonMapping`).
+
+For pair j, on a batch of N transitions:
+
+- critic target  y_i = r_i + gamma (1 - terminal_i) Q_j'(s_{i+1}, mu_j'(s_{i+1}))
+- critic loss    J_{Q_j} = 1/N sum_i (y_i - Q_j(s_i, a_{j,i}))^2
+- actor loss     J_{mu_j} = -1/N sum_i Q_j(s_i, mu_j(s_i))   (the critic held fixed)
+- targets        theta' <- tau theta + (1 - tau) theta'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+
+from dacan_jax.agents.action_maps import ButtonMapping
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
+from dacan_jax.noise import NoiseConfig, make_noise
+from dacan_jax.replay import Batch
+
+
+@dataclasses.dataclass(frozen=True)
+class DdpgConfig:
+    """DDPG's (and MADDPG's) hyperparameters. Section 10: lr 2.5e-4, simplex noise, tau 0.001."""
+
+    gamma: float = 0.99
+    tau: float = 0.005  # paper: 0.001 (the default takes DACAN's, so both are tuned alike)
+    critic_learning_rate: float = 2.5e-4
+    actor_learning_rate: float = 2.5e-4
+    max_grad_norm: float | None = 10.0  # paper: none
+    shared_torso: bool = True  # each actor a head on its critic's features, as DACAN's default
+    torso_features: int = 1568
+    actor_to_critic: int = 1568
+    noise: NoiseConfig = NoiseConfig()
+
+    @classmethod
+    def paper(cls) -> "DdpgConfig":
+        return cls(tau=0.001, max_grad_norm=None)
+
+    def validate(self) -> None:
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"tau={self.tau!r}; it must lie in (0, 1]")
+        for name in ("critic_learning_rate", "actor_learning_rate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        self.noise.validate()
+
+
+class ActorCriticOptStates(NamedTuple):
+    critic: optax.OptState
+    actors: optax.OptState
+
+
+class DdpgState(NamedTuple):
+    params: OnlineAndTarget  # OnlineAndTarget[ActorCriticParams], every leaf with a leading axis m
+    opt_states: ActorCriticOptStates  # one Adam per network, also stacked along m
+    step: jax.Array
+    key: jax.Array
+
+
+# -- the losses (shared with MADDPG and NNC) ----------------------------------------------------------
+
+
+def ddpg_td_target(reward: jax.Array, terminated: jax.Array, q_next_target: jax.Array, gamma: float) -> jax.Array:
+    """y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, mu'(s_{i+1})); all (B,)."""
+    chex.assert_rank([reward, terminated, q_next_target], 1)
+    return reward + gamma * (1.0 - terminated) * q_next_target
+
+
+def squared_td_loss(q: jax.Array, td_target: jax.Array) -> jax.Array:
+    """J_Q = mean_i (y_i - Q(s_i, a_i))^2; the target is not differentiated."""
+    chex.assert_equal_shape([q, td_target])
+    return jnp.mean(jnp.square(jax.lax.stop_gradient(td_target) - q))
+
+
+def deterministic_policy_loss(q_at_policy: jax.Array) -> jax.Array:
+    """J_mu = -mean_i Q(s_i, mu(s_i)): gradient ascent on Q through the actor."""
+    return -jnp.mean(q_at_policy)
+
+
+def actor_critic_losses(networks: ActorCriticNetworks, online: ActorCriticParams, target: ActorCriticParams,
+                        batch: Batch, actions: jax.Array, gamma: float):
+    """DDPG's critic and actor losses for one actor-critic over its own (B, m) ``actions``."""
+    features = networks.features(online.critic, batch.obs)
+    features_next = networks.features(target.critic, batch.next_obs)
+    next_actions = networks.actions(target.actors, networks.actor_input(features_next, batch.next_obs))
+    td_target = jax.lax.stop_gradient(
+        ddpg_td_target(batch.reward, batch.terminated, networks.q_value(target.critic, features_next, next_actions), gamma)
+    )
+    q = networks.q_value(online.critic, features, actions)
+    loss_critic = squared_td_loss(q, td_target)
+    policy_actions = networks.actions(online.actors, networks.actor_input(features, batch.obs))
+    frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
+    loss_actor = deterministic_policy_loss(networks.q_value(frozen_critic, frozen_features, policy_actions))
+    metrics = {"critic_loss": loss_critic, "continuous_actor_loss": loss_actor, "q_mean": jnp.mean(q),
+               "td_target_mean": jnp.mean(td_target)}
+    return loss_critic + loss_actor, metrics
+
+
+def continuous_action_dims(env_spec: EnvSpec) -> tuple[ButtonMapping, int]:
+    """The threshold mapping and m = buttons + continuous actions."""
+    buttons = ButtonMapping(env_spec.discrete_action_names, env_spec.num_discrete)
+    return buttons, len(buttons) + env_spec.num_continuous
+
+
+# -- the agent ----------------------------------------------------------------------------------------
+
+
+def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
+    config.validate()
+    buttons, m = continuous_action_dims(env_spec)
+    networks = ActorCriticNetworks(1, config.shared_torso, config.torso_features, config.actor_to_critic)
+    critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
+    actor_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
+    noise = make_noise(config.noise)
+
+    def pair_loss(online: ActorCriticParams, target: ActorCriticParams, own_action: jax.Array, batch: Batch):
+        return actor_critic_losses(networks, online, target, batch, own_action[:, None], config.gamma)
+
+    # m independent pairs: vmapped over the stacked params and the action columns, batch shared.
+    # Each pair's loss depends only on its own params, so the gradient of the sum is per pair.
+    def loss_fn(online, target, batch: Batch):
+        losses, metrics = jax.vmap(pair_loss, in_axes=(0, 0, 1, None))(online, target, batch.action_continuous, batch)
+        return jnp.sum(losses), jax.tree.map(jnp.mean, metrics)
+
+    def init(key: jax.Array) -> DdpgState:
+        k_params, k_state = jax.random.split(key)
+        online = jax.vmap(networks.init, in_axes=(0, None))(jax.random.split(k_params, m), env_spec.obs_shape)
+        opt_states = ActorCriticOptStates(jax.vmap(critic_opt.init)(online.critic), jax.vmap(actor_opt.init)(online.actors))
+        return DdpgState(OnlineAndTarget(online, jax.tree.map(jnp.copy, online)), opt_states, jnp.zeros((), jnp.int32), k_state)
+
+    def init_noise(key: jax.Array):
+        return noise.init(key, m)
+
+    def update_step(state: DdpgState, batch: Batch) -> tuple[DdpgState, dict]:
+        online, target = state.params
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
+        # One optimizer per network (vmapped), so gradient clipping is per network too.
+        critic_updates, critic_os = jax.vmap(critic_opt.update)(grads.critic, state.opt_states.critic, online.critic)
+        actor_updates, actor_os = jax.vmap(actor_opt.update)(grads.actors, state.opt_states.actors, online.actors)
+        online = ActorCriticParams(optax.apply_updates(online.critic, critic_updates),
+                                   optax.apply_updates(online.actors, actor_updates))
+        target = polyak(online, target, config.tau)
+        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
+        key, _ = jax.random.split(state.key)
+        return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics
+
+    def policy(online: ActorCriticParams, obs: jax.Array) -> jax.Array:
+        """(m,) every pair's mu_j(s)."""
+        def one(params):
+            features = networks.features(params.critic, obs[None])
+            return networks.actions(params.actors, networks.actor_input(features, obs[None]))[0, 0]
+        return jax.vmap(one)(online)
+
+    def act(state: DdpgState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
+        mean_action = policy(state.params.online, obs)
+        perturbation, noise_state = noise.sample(noise_state, key)
+        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        return Action(jnp.zeros((), jnp.int32), continuous), noise_state
+
+    return Agent(
+        name="ddpg",
+        config=config,
+        networks=networks,
+        init=init,
+        init_noise=init_noise,
+        act=jax.jit(act),
+        update_step=jax.jit(update_step, donate_argnums=0),
+        pure_update_step=update_step,
+        action_spec=ActionSpec(1, m),
+        to_env_action=buttons.to_env_action,
+    )

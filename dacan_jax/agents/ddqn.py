@@ -1,0 +1,154 @@
+"""Double DQN (paper section 4; van Hasselt et al. 2016) with turning discretised (section 6).
+
+- target      y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, argmax_a Q(s_{i+1}, a))
+              (the online network picks the action, the target network evaluates it)
+- loss        J = 1/N sum_i (y_i - Q(s_i, a_i))^2
+- target net  theta' <- theta every ``target_update_period`` updates (hard, section 10: 1000)
+- acting      epsilon-greedy, epsilon linear from 1 to 0.1 (section 10) over ``epsilon_decay_updates``
+
+The flat discrete actions are the experiment's discrete actions combined with its turn offsets
+(:class:`~dacan_jax.agents.action_maps.TurnTable`); ``to_env_action`` maps an index back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+
+from dacan_jax.agents.action_maps import TurnTable
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer
+from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.networks import QNetwork
+from dacan_jax.replay import Batch
+
+
+@dataclasses.dataclass(frozen=True)
+class DdqnConfig:
+    """DDQN's hyperparameters; section 10 gives the learning rate, epsilon range and target period."""
+
+    gamma: float = 0.99
+    learning_rate: float = 2.5e-4
+    max_grad_norm: float | None = 10.0  # paper: none
+    target_update_period: int = 1000  # updates between hard copies
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.1
+    epsilon_decay_updates: int = 12_500  # paper: not given (12,500 updates = 50,000 steps at train_freq 4)
+    torso_features: int = 1568
+
+    @classmethod
+    def paper(cls) -> "DdqnConfig":
+        return cls(max_grad_norm=None)
+
+    def validate(self) -> None:
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate={self.learning_rate!r}; it must be > 0")
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        for name in ("target_update_period", "epsilon_decay_updates"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)!r}; it must be a positive integer")
+        for name in ("epsilon_start", "epsilon_end"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name}={getattr(self, name)!r}; it must lie in [0, 1]")
+
+
+class DdqnState(NamedTuple):
+    params: OnlineAndTarget  # OnlineAndTarget[QNetwork params]
+    opt_state: optax.OptState
+    step: jax.Array  # () int32, updates done
+    key: jax.Array
+
+
+# -- the losses ---------------------------------------------------------------------------------------
+
+
+def double_q_target(reward: jax.Array, terminated: jax.Array, q_next_online: jax.Array, q_next_target: jax.Array,
+                    gamma: float) -> jax.Array:
+    """y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, argmax_a Q(s_{i+1}, a)); Q values (B, K)."""
+    chex.assert_rank([reward, terminated, q_next_online, q_next_target], [1, 1, 2, 2])
+    best = jnp.argmax(q_next_online, axis=-1)
+    evaluated = jnp.take_along_axis(q_next_target, best[:, None], axis=-1)[:, 0]
+    return reward + gamma * (1.0 - terminated) * evaluated
+
+
+def q_learning_loss(q: jax.Array, action: jax.Array, target: jax.Array) -> jax.Array:
+    """J = mean_i (y_i - Q(s_i, a_i))^2 with ``q`` (B, K); the target is not differentiated."""
+    chex.assert_rank([q, action, target], [2, 1, 1])
+    q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
+    return jnp.mean(jnp.square(jax.lax.stop_gradient(target) - q_taken))
+
+
+def linear_epsilon(step: jax.Array, start: float, end: float, decay_steps: int) -> jax.Array:
+    """epsilon from ``start`` to ``end`` linearly over ``decay_steps``, then ``end``."""
+    return start + (end - start) * jnp.clip(step / decay_steps, 0.0, 1.0)
+
+
+def epsilon_greedy(key: jax.Array, q: jax.Array, epsilon: jax.Array) -> jax.Array:
+    """argmax of ``q`` (K,), or a uniform action with probability ``epsilon``."""
+    k_explore, k_action = jax.random.split(key)
+    uniform = jax.random.randint(k_action, (), 0, q.shape[-1])
+    return jnp.where(jax.random.uniform(k_explore) < epsilon, uniform, jnp.argmax(q, axis=-1))
+
+
+# -- the agent ----------------------------------------------------------------------------------------
+
+
+def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
+    config.validate()
+    table = TurnTable(env_spec)
+    network = QNetwork(len(table), config.torso_features)
+    optimizer = make_optimizer(config.learning_rate, config.max_grad_norm)
+
+    def init(key: jax.Array) -> DdqnState:
+        k_params, k_state = jax.random.split(key)
+        online = network.init(k_params, jnp.zeros((1, *env_spec.obs_shape), jnp.uint8))
+        return DdqnState(OnlineAndTarget(online, jax.tree.map(jnp.copy, online)), optimizer.init(online),
+                         jnp.zeros((), jnp.int32), k_state)
+
+    def loss_fn(online, target, batch: Batch):
+        q = network.apply(online, batch.obs)
+        # One pass of each network over s_{i+1}: the online one to choose, the target one to evaluate.
+        q_next_online = jax.lax.stop_gradient(network.apply(online, batch.next_obs))
+        q_next_target = network.apply(target, batch.next_obs)
+        y = double_q_target(batch.reward, batch.terminated, q_next_online, q_next_target, config.gamma)
+        loss = q_learning_loss(q, batch.action_discrete, y)
+        q_taken = jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
+        return loss, {"critic_loss": loss, "q_mean": jnp.mean(q_taken), "td_target_mean": jnp.mean(y)}
+
+    def update_step(state: DdqnState, batch: Batch) -> tuple[DdqnState, dict]:
+        online, target = state.params
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
+        updates, opt_state = optimizer.update(grads, state.opt_state, online)
+        online = optax.apply_updates(online, updates)
+        step = state.step + 1
+        target = optax.periodic_update(online, target, step, config.target_update_period)  # hard copy every N
+        metrics["grad_norm_critic"] = optax.tree.norm(grads)
+        metrics["epsilon"] = linear_epsilon(step, config.epsilon_start, config.epsilon_end, config.epsilon_decay_updates)
+        key, _ = jax.random.split(state.key)
+        return DdqnState(OnlineAndTarget(online, target), opt_state, step, key), metrics
+
+    def act(state: DdqnState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
+        q = network.apply(state.params.online, obs[None])[0]
+        epsilon = linear_epsilon(state.step, config.epsilon_start, config.epsilon_end, config.epsilon_decay_updates)
+        index = jnp.where(explore, epsilon_greedy(key, q, epsilon), jnp.argmax(q))
+        return Action(index.astype(jnp.int32), jnp.zeros((0,), jnp.float32)), noise_state
+
+    return Agent(
+        name="ddqn",
+        config=config,
+        networks=network,
+        init=init,
+        init_noise=lambda key: (),  # epsilon-greedy keeps no noise state
+        act=jax.jit(act),
+        update_step=jax.jit(update_step, donate_argnums=0),
+        pure_update_step=update_step,
+        action_spec=ActionSpec(len(table), 0),
+        to_env_action=table.to_env_action,
+    )

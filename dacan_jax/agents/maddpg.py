@@ -1,0 +1,119 @@
+"""MADDPG (Lowe et al. 2017) with one actor per action and a central critic (paper sections 4, 6).
+
+The m actions (one per button, then the continuous ones; the threshold mapping of DDPG turns the
+buttons into the discrete action) each have a tanh actor mu_j(s); one critic Q(s, a_1..a_m) sees
+them all. As in MADDPG, actor j's gradient holds the other actions at the values stored in the
+replay buffer, and the critic's target uses every target actor:
+
+- critic target  y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, mu_1'(s_{i+1}), .., mu_m'(s_{i+1}))
+- critic loss    J_Q = 1/N sum_i (y_i - Q(s_i, a_{1,i}, .., a_{m,i}))^2
+- actor j        J_{mu_j} = -1/N sum_i Q(s_i, a_{1,i}, .., mu_j(s_i), .., a_{m,i})   (critic held fixed)
+- targets        theta' <- tau theta + (1 - tau) theta'
+
+This differs from DACAN's continuous actors, which fill the other actions from their target
+actors (not the buffer) and max over a discrete action the critic scores separately.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.dacan import mixed_continuous_actions
+from dacan_jax.agents.ddpg import (
+    ActorCriticOptStates,
+    DdpgConfig,
+    DdpgState,
+    continuous_action_dims,
+    ddpg_td_target,
+    squared_td_loss,
+)
+from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
+from dacan_jax.noise import make_noise
+from dacan_jax.replay import Batch
+
+
+class MaddpgConfig(DdpgConfig):
+    """The same fields and section-10 values as DDPG's (lr 2.5e-4, simplex noise, tau 0.001)."""
+
+
+MaddpgState = DdpgState  # params: OnlineAndTarget[ActorCriticParams] with one critic and m stacked actors
+
+
+def maddpg_actor_loss(q_mixed: jax.Array) -> jax.Array:
+    """sum_j J_{mu_j} = -sum_j mean_i Q(s_i, .., mu_j(s_i), ..); ``q_mixed``: (m, B)."""
+    return -jnp.sum(jnp.mean(q_mixed, axis=-1))
+
+
+def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Agent:
+    config.validate()
+    buttons, m = continuous_action_dims(env_spec)
+    networks = ActorCriticNetworks(m, config.shared_torso, config.torso_features, config.actor_to_critic)
+    critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
+    actor_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
+    noise = make_noise(config.noise)
+
+    def loss_fn(online: ActorCriticParams, target: ActorCriticParams, batch: Batch):
+        features = networks.features(online.critic, batch.obs)
+        features_next = networks.features(target.critic, batch.next_obs)
+        next_actions = networks.actions(target.actors, networks.actor_input(features_next, batch.next_obs))
+        q_next = networks.q_value(target.critic, features_next, next_actions)
+        td_target = jax.lax.stop_gradient(ddpg_td_target(batch.reward, batch.terminated, q_next, config.gamma))
+        q = networks.q_value(online.critic, features, batch.action_continuous)
+        loss_critic = squared_td_loss(q, td_target)
+
+        # Row j: actor j's online action, every other action as stored in the buffer.
+        policy_actions = networks.actions(online.actors, networks.actor_input(features, batch.obs))
+        mixed = mixed_continuous_actions(policy_actions, batch.action_continuous)  # (m, B, m)
+        frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
+        q_mixed = jax.vmap(lambda actions: networks.q_value(frozen_critic, frozen_features, actions))(mixed)
+        loss_actors = maddpg_actor_loss(q_mixed)
+        metrics = {"critic_loss": loss_critic, "continuous_actor_loss": loss_actors / m, "q_mean": jnp.mean(q),
+                   "td_target_mean": jnp.mean(td_target)}
+        return loss_critic + loss_actors, metrics
+
+    def init(key: jax.Array) -> MaddpgState:
+        k_params, k_state = jax.random.split(key)
+        online = networks.init(k_params, env_spec.obs_shape)
+        opt_states = ActorCriticOptStates(critic_opt.init(online.critic), jax.vmap(actor_opt.init)(online.actors))
+        return DdpgState(OnlineAndTarget(online, jax.tree.map(jnp.copy, online)), opt_states, jnp.zeros((), jnp.int32), k_state)
+
+    def init_noise(key: jax.Array):
+        return noise.init(key, m)
+
+    def update_step(state: MaddpgState, batch: Batch) -> tuple[MaddpgState, dict]:
+        online, target = state.params
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
+        critic_updates, critic_os = critic_opt.update(grads.critic, state.opt_states.critic, online.critic)
+        # One optimizer per actor (vmapped), so each actor's gradient is clipped on its own.
+        actor_updates, actor_os = jax.vmap(actor_opt.update)(grads.actors, state.opt_states.actors, online.actors)
+        online = ActorCriticParams(optax.apply_updates(online.critic, critic_updates),
+                                   optax.apply_updates(online.actors, actor_updates))
+        target = polyak(online, target, config.tau)
+        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
+        key, _ = jax.random.split(state.key)
+        return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics
+
+    def act(state: MaddpgState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
+        online = state.params.online
+        features = networks.features(online.critic, obs[None])
+        mean_action = networks.actions(online.actors, networks.actor_input(features, obs[None]))[0]
+        perturbation, noise_state = noise.sample(noise_state, key)
+        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        return Action(jnp.zeros((), jnp.int32), continuous), noise_state
+
+    return Agent(
+        name="maddpg",
+        config=config,
+        networks=networks,
+        init=init,
+        init_noise=init_noise,
+        act=jax.jit(act),
+        update_step=jax.jit(update_step, donate_argnums=0),
+        pure_update_step=update_step,
+        action_spec=ActionSpec(1, m),
+        to_env_action=buttons.to_env_action,
+    )

@@ -1,0 +1,32 @@
+"""The trainer's YAML agent configs compose into the library's configs: defaults and paper presets."""
+
+import hydra
+import pytest
+
+from dacan_jax import config as config_lib
+from dacan_jax.agents import REGISTRY
+from dacan_jax.train import CONF_DIR, group_choices
+
+
+def compose(*overrides):
+    config_lib.register()
+    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra.compose("config", overrides=list(overrides))
+
+
+def test_every_registered_agent_has_a_default_and_a_paper_yaml():
+    assert set(group_choices("agent")) == {n for name in REGISTRY for n in (name, f"{name}_paper")}
+
+
+@pytest.mark.parametrize("choice", group_choices("agent"))
+def test_agent_yaml_equals_the_library_default_or_paper_config(choice):
+    name, _, paper = choice.partition("_")
+    config_cls = REGISTRY[name][1]
+    composed = config_lib.to_agent_config(compose(f"agent={choice}").agent)
+    assert composed == (config_cls.paper() if paper else config_cls())
+
+
+@pytest.mark.parametrize("experiment, turns", [("deadly_corridor", 6), ("defend_the_center", 200)])
+def test_experiments_carry_the_papers_discretised_turns(experiment, turns):
+    env = config_lib.to_env_config(compose(f"experiment={experiment}").env, seed=0)
+    assert len(env.resolved_discretised_turns()) == turns and env.turn_combine == "union"
