@@ -2,8 +2,9 @@
 
     python -m dacan_jax.benchmark [--quick] [--json PATH]
 
-- ``update_step``: ms per call at batch 32, 80x80x4, n = 1, shared and separate torsos, with the
-  FLOPs XLA's cost analysis counts for one call and the GFLOP/s that achieves;
+- ``update_step`` of every agent: ms per call at batch 32, 80x80x4, Deadly Corridor's actions (DACAN
+  with shared and separate torsos), with the FLOPs XLA's cost analysis counts for one call and the
+  GFLOP/s that achieves;
 - the environment: agent steps per second of ``HybridDoomEnv`` against a bare
   ``DoomGame.make_action`` loop on the same engine settings (the wrapper's overhead ratio);
 - the replay buffer: bytes per stored transition at capacity 100,000.
@@ -18,28 +19,39 @@ import time
 import jax
 import numpy as np
 
-from dacan_jax.agents import DacanConfig, make
-from dacan_jax.envs import DoomEnvConfig, EnvSpec, HybridDoomEnv
+from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec
 from dacan_jax.replay import Batch, ReplayBuffer
 
 
-def random_batch(spec: EnvSpec, batch_size: int, seed: int = 0) -> Batch:
+# Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
+BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))
+AGENTS = (
+    ("dacan", "shared torso", DacanConfig()),
+    ("dacan", "separate torsos", DacanConfig(shared_torso=False)),
+    ("ddqn", "", DdqnConfig()),
+    ("ddpg", "3 pairs", DdpgConfig()),
+    ("maddpg", "3 actors", MaddpgConfig()),
+    ("nnc", "", NncConfig()),
+)
+
+
+def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: int, batch_size: int, seed: int = 0) -> Batch:
     rng = np.random.default_rng(seed)
     return Batch(
-        obs=rng.integers(0, 256, (batch_size, *spec.obs_shape), dtype=np.uint8),
-        action_discrete=rng.integers(0, spec.num_discrete, batch_size).astype(np.int32),
-        action_continuous=rng.uniform(-1, 1, (batch_size, spec.num_continuous)).astype(np.float32),
+        obs=rng.integers(0, 256, (batch_size, *obs_shape), dtype=np.uint8),
+        action_discrete=rng.integers(0, num_discrete, batch_size).astype(np.int32),
+        action_continuous=rng.uniform(-1, 1, (batch_size, num_continuous)).astype(np.float32),
         reward=rng.normal(size=batch_size).astype(np.float32),
         terminated=np.zeros(batch_size, np.float32),
-        next_obs=rng.integers(0, 256, (batch_size, *spec.obs_shape), dtype=np.uint8),
+        next_obs=rng.integers(0, 256, (batch_size, *obs_shape), dtype=np.uint8),
     )
 
 
-def bench_update_step(shared_torso: bool, iters: int, batch_size: int = 32) -> dict:
-    spec = EnvSpec((80, 80, 4), 4, 1)
-    agent = make("dacan", spec, DacanConfig(shared_torso=shared_torso))
+def bench_update_step(name: str, variant: str, config, iters: int, batch_size: int = 32) -> dict:
+    agent = make(name, BENCH_SPEC, config)
     state = agent.init(jax.random.key(0))
-    batch = jax.device_put(random_batch(spec, batch_size))
+    batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
     start = time.perf_counter()
     compiled = jax.jit(agent.pure_update_step).lower(state, batch).compile()
     compile_s = time.perf_counter() - start
@@ -54,7 +66,8 @@ def bench_update_step(shared_torso: bool, iters: int, batch_size: int = 32) -> d
     jax.block_until_ready((state, metrics))
     seconds = (time.perf_counter() - start) / iters
     return {
-        "torso": "shared" if shared_torso else "separate",
+        "agent": name,
+        "variant": variant,
         "ms_per_update": 1e3 * seconds,
         "gflop_per_update": flops / 1e9,
         "achieved_gflops": flops / 1e9 / seconds,
@@ -104,16 +117,16 @@ def main(argv: list[str] | None = None) -> int:
     iters, env_steps = (10, 1000) if args.quick else (50, 5000)
 
     results = {"device": str(jax.devices()[0]), "update_step": [], "env": None, "replay": None}
-    for shared in (True, False):
-        results["update_step"].append(bench_update_step(shared, iters))
+    for name, variant, config in AGENTS:
+        results["update_step"].append(bench_update_step(name, variant, config, iters))
     results["env"] = bench_env(env_steps)
     buffer = ReplayBuffer(100_000, (80, 80), 4, 1)
     results["replay"] = {"capacity": 100_000, "bytes_per_transition": buffer.nbytes / buffer.capacity, "total_gib": buffer.nbytes / 2**30}
 
     print(f"device: {results['device']}")
-    print(f"{'update_step (batch 32, 80x80x4, n=1)':40s} {'ms':>8s} {'GFLOP':>8s} {'GFLOP/s':>8s} {'compile s':>9s}")
+    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':48s} {'ms':>8s} {'GFLOP':>8s} {'GFLOP/s':>8s} {'compile s':>9s}")
     for row in results["update_step"]:
-        print(f"{row['torso'] + ' torso':40s} {row['ms_per_update']:8.2f} {row['gflop_per_update']:8.3f} "
+        print(f"{(row['agent'] + ' ' + row['variant']).strip():48s} {row['ms_per_update']:8.2f} {row['gflop_per_update']:8.3f} "
               f"{row['achieved_gflops']:8.1f} {row['compile_s']:9.2f}")
     env = results["env"]
     print(f"env {env['scenario']}: {env['env_steps_per_s']:.0f} steps/s, bare make_action loop "

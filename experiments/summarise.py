@@ -1,7 +1,7 @@
 """Summarise a finished run into ``experiments/results/<name>/``: ``python experiments/summarise.py RUN_DIR NAME``.
 
-Copies the run's ``metrics.csv``, ``learning_curve.png``, composed config and the newest evaluation JSON,
-and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
+Copies the run's ``metrics.csv``, ``learning_curve.png``, composed config and the newest evaluation (JSON and
+video, if any), and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
 steps per second (wall clock, including start-up, evaluation-free), and mean return and kills over the
 last 100 training episodes (with exploration noise).
 """
@@ -20,7 +20,10 @@ def summarise(run_dir: Path) -> dict:
         rows = list(csv.DictReader(f))
     episodes = [r for r in rows if r["kind"] == "episode"]
     last = episodes[-100:]
-    steps, wall = int(rows[-1]["step"]), float(rows[-1]["wall_time"])
+    # Steps and wall time from the newest checkpoint's host counters (the CSV's last row can be earlier).
+    newest = max((p for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()), key=lambda p: int(p.name))
+    meta = json.loads((newest / "meta" / "metadata").read_text())
+    steps, wall = int(meta["env_step"]), float(meta["wall_time"])
     return {
         "run": str(run_dir),
         "agent_steps": steps,
@@ -46,6 +49,9 @@ def main() -> None:
         evaluation = json.loads(evaluations[-1].read_text())
         summary["greedy_evaluation"] = {k: evaluation[k] for k in ("checkpoint_step", "episodes", "return", "kills", "length")}
         shutil.copy(evaluations[-1], out / "evaluation.json")
+        for video in (evaluations[-1].with_suffix(".mp4"), evaluations[-1].with_suffix(".gif")):
+            if video.exists():
+                shutil.copy(video, out / f"greedy_episode{video.suffix}")
     for source, target in (("metrics.csv", "metrics.csv"), ("learning_curve.png", "learning_curve.png"),
                            (".hydra/config.yaml", "config.yaml")):
         shutil.copy(run_dir / source, out / target)
