@@ -6,7 +6,7 @@ import numpy as np
 import psutil
 import pytest
 
-from dacan_jax.envs import DiscretisedTurnEnv, DoomEnvConfig, HybridDoomEnv, available_scenarios, spec_from_env
+from dacan_jax.envs import DiscretisedTurnEnv, DoomEnvConfig, HybridDoomEnv, available_scenarios, doom_spec, spec_from_env
 
 
 def engine_processes():
@@ -40,7 +40,9 @@ def test_reset_step_shapes_dtypes_and_info(make_env, scenario, actions):
     assert env.discrete_action_names == actions
     assert env.action_space.spaces[0].n == len(actions)
     assert env.action_space.spaces[1].shape == (1,) and env.action_space.spaces[1].dtype == np.float32
-    assert spec_from_env(env) == ((80, 80, 4), len(actions), 1)
+    spec = spec_from_env(env)
+    assert spec[:5] == ((80, 80, 4), len(actions), 1, actions, 10.0)
+    assert spec == doom_spec(env.config)  # the same spec without starting an engine
     obs, info = env.reset(seed=0)
     assert obs.shape == (80, 80, 4) and obs.dtype == np.uint8
     assert env.observation_space.contains(obs)
