@@ -75,6 +75,20 @@ def bench_update_step(name: str, variant: str, config, iters: int, batch_size: i
     }
 
 
+def bench_matmul_peak(size: int = 2048, iters: int = 10) -> dict:
+    """Dense f32 matmul GFLOP/s of this machine: the reference ceiling for update_step."""
+    a = jax.random.normal(jax.random.key(0), (size, size), jax.numpy.float32)
+    b = jax.random.normal(jax.random.key(1), (size, size), jax.numpy.float32)
+    matmul = jax.jit(lambda a, b: a @ b)
+    jax.block_until_ready(matmul(a, b))
+    best = float("inf")
+    for _ in range(iters):  # the best of several: a ceiling, not an average
+        start = time.perf_counter()
+        jax.block_until_ready(matmul(a, b))
+        best = min(best, time.perf_counter() - start)
+    return {"size": size, "gflops": 2 * size**3 / best / 1e9}
+
+
 def bench_env(steps: int, scenario: str = "defend_the_center") -> dict:
     env = HybridDoomEnv(DoomEnvConfig(scenario=scenario, seed=0))
     rng = np.random.default_rng(0)

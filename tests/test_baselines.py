@@ -242,3 +242,15 @@ def test_ddpg_solves_the_continuous_probe():
     greedy = solve_probe("ddpg", config, env)
     print(f"DDPG greedy return on the continuous probe: {greedy:.3f} (random about 0.42, optimum 1)")
     assert greedy >= 0.85
+
+
+def test_ddpg_unrolled_and_vmapped_pairs_give_the_same_update():
+    batch = make_batch(make("ddpg", CORRIDOR, CONFIGS["ddpg"]))
+    results = []
+    for mode in ("vmap", "unroll"):
+        agent = make("ddpg", CORRIDOR, DdpgConfig(**AC_SMALL, tau=0.1, stacked_apply=mode))
+        state = agent.init(jax.random.key(0))
+        new_state, metrics = agent.update_step(state, batch)
+        action, _ = agent.act(new_state, batch.obs[0], agent.init_noise(jax.random.key(1)), jax.random.key(2), False)
+        results.append((new_state.params, metrics, action))
+    chex.assert_trees_all_close(results[0], results[1], rtol=1e-5, atol=1e-6)

@@ -2,7 +2,8 @@
 
 Every button (Shoot, Walk, ...) and every continuous action (turn) gets its own DDPG: a critic
 Q_j(s, a_j) that sees only its own action and a tanh actor mu_j(s). The m = buttons + n pairs are
-one pytree with a leading axis m, initialised and trained with ``vmap``. Button values map to the
+one pytree with a leading axis m, initialised with ``vmap`` and applied by ``map_stacked`` (``vmap``,
+or a loop over the axis that XLA's CPU backend runs faster). Button values map to the
 discrete action by the threshold f(x) = pressed if x > 0 (:class:`~dacan_jax.agents.action_maps.ButtonMapping`).
 
 For pair j, on a batch of N transitions:
@@ -44,6 +45,10 @@ class DdpgConfig:
     torso_features: int = 1568
     actor_to_critic: int = 1568
     noise: NoiseConfig = NoiseConfig()
+    # How the m stacked pairs are applied: "vmap", or "unroll" (a traced loop over the leading axis,
+    # the same numbers). XLA's CPU backend runs vmapped convolutions as grouped convolutions, about 3x
+    # slower than m separate ones (``python -m dacan_jax.benchmark``), so the default unrolls.
+    stacked_apply: str = "unroll"
 
     @classmethod
     def paper(cls) -> "DdpgConfig":
@@ -59,6 +64,8 @@ class DdpgConfig:
                 raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        if self.stacked_apply not in ("vmap", "unroll"):
+            raise ValueError(f"stacked_apply={self.stacked_apply!r}; valid: vmap, unroll")
         self.noise.validate()
 
 
@@ -113,6 +120,18 @@ def actor_critic_losses(networks: ActorCriticNetworks, online: ActorCriticParams
     return loss_critic + loss_actor, metrics
 
 
+def map_stacked(fn, stacked, mapped, shared, mode: str):
+    """``jax.vmap(fn, in_axes=(0, .., 0, None))``: ``fn(*stacked_j, *mapped_j, *shared)`` for every j of the
+    leading axis of ``stacked`` (and of ``mapped``), outputs stacked on a leading axis. ``mode="unroll"``
+    traces one call per j instead of a batched one; the results are the same."""
+    if mode == "vmap":
+        in_axes = (0,) * (len(stacked) + len(mapped)) + (None,) * len(shared)
+        return jax.vmap(fn, in_axes=in_axes)(*stacked, *mapped, *shared)
+    size = jax.tree.leaves(stacked)[0].shape[0]
+    outputs = [fn(*jax.tree.map(lambda x: x[j], (*stacked, *mapped)), *shared) for j in range(size)]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *outputs)
+
+
 def continuous_action_dims(env_spec: EnvSpec) -> tuple[ButtonMapping, int]:
     """The threshold mapping and m = buttons + continuous actions."""
     buttons = ButtonMapping(env_spec.discrete_action_names, env_spec.num_discrete)
@@ -133,10 +152,11 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
     def pair_loss(online: ActorCriticParams, target: ActorCriticParams, own_action: jax.Array, batch: Batch):
         return actor_critic_losses(networks, online, target, batch, own_action[:, None], config.gamma)
 
-    # m independent pairs: vmapped over the stacked params and the action columns, batch shared.
+    # m independent pairs: mapped over the stacked params and the action columns, batch shared.
     # Each pair's loss depends only on its own params, so the gradient of the sum is per pair.
     def loss_fn(online, target, batch: Batch):
-        losses, metrics = jax.vmap(pair_loss, in_axes=(0, 0, 1, None))(online, target, batch.action_continuous, batch)
+        losses, metrics = map_stacked(pair_loss, (online, target), (batch.action_continuous.T,), (batch,),
+                                      config.stacked_apply)
         return jnp.sum(losses), jax.tree.map(jnp.mean, metrics)
 
     def init(key: jax.Array) -> DdpgState:
@@ -166,7 +186,7 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
         def one(params):
             features = networks.features(params.critic, obs[None])
             return networks.actions(params.actors, networks.actor_input(features, obs[None]))[0, 0]
-        return jax.vmap(one)(online)
+        return map_stacked(one, (online,), (), (), config.stacked_apply)
 
     def act(state: DdpgState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         mean_action = policy(state.params.online, obs)
