@@ -1,18 +1,23 @@
 """Speed and memory of the hot path, measured side by side in one process.
 
-    python -m dacan_jax.benchmark [--quick] [--json PATH]
+    python -m dacan_jax.benchmark [--quick] [--json PATH] [--num-envs 1,2,4,8]
 
 - ``update_step`` of every agent: ms per call at batch 32, 80x80x4, Deadly Corridor's actions (DACAN
   with shared and separate torsos), with the FLOPs XLA's cost analysis counts for one call and the
   GFLOP/s that achieves;
 - the environment: agent steps per second of ``HybridDoomEnv`` against a bare
   ``DoomGame.make_action`` loop on the same engine settings (the wrapper's overhead ratio);
-- the replay buffer: bytes per stored transition at capacity 100,000.
+- the trainer: agent steps per second of the real host loop at ``train_freq`` 4 with learning on
+  (with and without overlap, and for several ``env.num_envs``), next to the sum of its parts;
+- the replay buffer: bytes per stored transition and the process RSS with 100,000 transitions;
+- a dense f32 matmul peak, the ceiling each update_step's GFLOP/s is compared with.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import time
 
@@ -20,7 +25,8 @@ import jax
 import numpy as np
 
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
-from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec
+from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
+from dacan_jax.loop import act_and_store, collect_and_learn
 from dacan_jax.replay import Batch, ReplayBuffer
 
 
@@ -30,7 +36,8 @@ AGENTS = (
     ("dacan", "shared torso", DacanConfig()),
     ("dacan", "separate torsos", DacanConfig(shared_torso=False)),
     ("ddqn", "", DdqnConfig()),
-    ("ddpg", "3 pairs", DdpgConfig()),
+    ("ddpg", "3 pairs, unrolled", DdpgConfig()),
+    ("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap")),
     ("maddpg", "3 actors", MaddpgConfig()),
     ("nnc", "", NncConfig()),
 )
@@ -48,31 +55,40 @@ def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: 
     )
 
 
-def bench_update_step(name: str, variant: str, config, iters: int, batch_size: int = 32) -> dict:
-    agent = make(name, BENCH_SPEC, config)
-    state = agent.init(jax.random.key(0))
-    batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
-    start = time.perf_counter()
-    compiled = jax.jit(agent.pure_update_step).lower(state, batch).compile()
-    compile_s = time.perf_counter() - start
-    cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    flops = float(cost.get("flops", float("nan")))
-    state, _ = agent.update_step(state, batch)  # warm the donated, jitted path
-    jax.block_until_ready(state)
-    start = time.perf_counter()
-    for _ in range(iters):
-        state, metrics = agent.update_step(state, batch)
-    jax.block_until_ready((state, metrics))
-    seconds = (time.perf_counter() - start) / iters
-    return {
-        "agent": name,
-        "variant": variant,
-        "ms_per_update": 1e3 * seconds,
-        "gflop_per_update": flops / 1e9,
-        "achieved_gflops": flops / 1e9 / seconds,
-        "compile_s": compile_s,
-    }
+def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) -> list[dict]:
+    """ms per ``update_step`` of each agent at batch 32, 80x80x4, with XLA's FLOP count and compile
+    time. The agents take turns, ``iters`` calls each per round, and each reports its median round:
+    on a shared, noisy machine the ratios between agents hold better than one long run each."""
+    prepared = []
+    for name, variant, config in agents:
+        agent = make(name, BENCH_SPEC, config)
+        state = agent.init(jax.random.key(0))
+        batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
+        start = time.perf_counter()
+        compiled = jax.jit(agent.pure_update_step).lower(state, batch).compile()
+        compile_s = time.perf_counter() - start
+        cost = compiled.cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        state, _ = agent.update_step(state, batch)  # warm the donated, jitted path
+        jax.block_until_ready(state)
+        prepared.append({"name": name, "variant": variant, "agent": agent, "state": state, "batch": batch,
+                         "flops": float(cost.get("flops", float("nan"))), "compile_s": compile_s, "times": []})
+    for _ in range(rounds):
+        for p in prepared:
+            state = p["state"]
+            start = time.perf_counter()
+            for _ in range(iters):
+                state, metrics = p["agent"].update_step(state, p["batch"])
+            jax.block_until_ready((state, metrics))
+            p["times"].append((time.perf_counter() - start) / iters)
+            p["state"] = state
+    rows = []
+    for p in prepared:
+        seconds = float(np.median(p["times"]))
+        rows.append({"agent": p["name"], "variant": p["variant"], "ms_per_update": 1e3 * seconds,
+                     "gflop_per_update": p["flops"] / 1e9, "achieved_gflops": p["flops"] / 1e9 / seconds,
+                     "compile_s": p["compile_s"]})
+    return rows
 
 
 def bench_matmul_peak(size: int = 2048, iters: int = 10) -> dict:
@@ -87,6 +103,61 @@ def bench_matmul_peak(size: int = 2048, iters: int = 10) -> dict:
         jax.block_until_ready(matmul(a, b))
         best = min(best, time.perf_counter() - start)
     return {"size": size, "gflops": 2 * size**3 / best / 1e9}
+
+
+def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_center") -> dict:
+    """The host loop's parts with DACAN: one acting step (jitted act, env step, buffer add) and one
+    update (sample and update_step); their sum per agent step at ``train_freq`` gives steps/s."""
+    env = HybridDoomEnv(DoomEnvConfig(scenario=scenario, seed=0))
+    agent = make("dacan", spec_from_env(env), DacanConfig())
+    buffer = ReplayBuffer(10_000, (80, 80), 4, 1, seed=0)
+    state = agent.init(jax.random.key(0))
+    obs, _ = env.reset(seed=1)
+    noise_state = agent.init_noise(jax.random.key(2))
+    for step in range(2 * steps):  # the first half warms up (compiles act, fills the buffer)
+        if step == steps:
+            start = time.perf_counter()
+        obs, _, terminated, truncated, _, noise_state = act_and_store(agent, state, env, buffer, obs, noise_state,
+                                                                      jax.random.key(step))
+        if terminated or truncated:
+            obs, _ = env.reset()
+    act_ms = 1e3 * (time.perf_counter() - start) / steps
+    env.close()
+    updates = max(steps // train_freq, 10)
+    state, _ = agent.update_step(state, buffer.sample(32))
+    jax.block_until_ready(state)
+    start = time.perf_counter()
+    for _ in range(updates):
+        state, metrics = agent.update_step(state, buffer.sample(32))
+    jax.block_until_ready(state)
+    update_ms = 1e3 * (time.perf_counter() - start) / updates
+    return {"act_env_store_ms": act_ms, "sample_update_ms": update_ms, "train_freq": train_freq,
+            "sum_of_parts_steps_per_s": 1e3 / (act_ms + update_ms / train_freq)}
+
+
+def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_freq: int = 4) -> float:
+    """Agent steps per second of the real trainer (``dacan_jax.train``, DACAN on defend_the_center,
+    learning on), the median over its logging intervals after the first."""
+    import csv
+    import tempfile
+    from pathlib import Path
+
+    import hydra
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.train import CONF_DIR, train
+
+    config_lib.register()
+    overrides = [f"train.total_steps={steps}", "train.learning_starts=200", f"train.train_freq={train_freq}",
+                 "train.log_every_updates=25", "buffer.capacity=20000", f"checkpoint.every_steps={steps}",
+                 "checkpoint.save_buffer=false", f"env.num_envs={num_envs}", f"train.overlap={overlap}"]
+    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = hydra.compose("config", overrides=overrides)
+    with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
+        train(cfg, Path(run_dir))
+        with open(Path(run_dir) / "metrics.csv") as f:
+            rates = [float(r["steps_per_s"]) for r in csv.DictReader(f) if r["kind"] == "train"]
+    return float(np.median(rates[1:] if len(rates) > 2 else rates))
 
 
 def bench_env(steps: int, scenario: str = "defend_the_center") -> dict:
@@ -123,30 +194,71 @@ def bench_env(steps: int, scenario: str = "defend_the_center") -> dict:
     return {"scenario": scenario, "env_steps_per_s": wrapped, "bare_steps_per_s": bare, "overhead_ratio": bare / wrapped}
 
 
+def bench_replay_memory(capacity: int = 100_000) -> dict:
+    """Replay bytes per transition, and the process RSS before and after filling a buffer of ``capacity``."""
+    import psutil
+
+    process = psutil.Process()
+    before = process.memory_info().rss
+    buffer = ReplayBuffer(capacity, (80, 80), 4, 1)
+    frame = np.zeros((80, 80), np.uint8)
+    action = np.zeros(1, np.float32)
+    for t in range(capacity):  # every page written, as in a long run
+        buffer.add(frame, 0, action, 0.0, False, t % 500 == 499, frame)
+    after = process.memory_info().rss
+    return {"capacity": capacity, "bytes_per_transition": buffer.nbytes / buffer.capacity,
+            "buffer_gib": buffer.nbytes / 2**30, "rss_before_gib": before / 2**30, "rss_after_gib": after / 2**30}
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="Benchmark dacan_jax's hot path")
-    parser.add_argument("--quick", action="store_true", help="fewer iterations (well under a minute)")
+    parser = argparse.ArgumentParser(description="Benchmark dacan_jax's hot path; every number from this process")
+    parser.add_argument("--quick", action="store_true", help="fewer iterations (about two minutes)")
+    parser.add_argument("--smoke", action="store_true", help="one iteration of everything: every field, no usable numbers (tests)")
     parser.add_argument("--json", default=None, help="write the results to this path")
+    parser.add_argument("--num-envs", default="1,2,4,8", help="engine counts for the trainer's steps/s (comma list)")
+    parser.add_argument("--trainer-steps", type=int, default=None, help="agent steps per trainer measurement")
     args = parser.parse_args(argv)
-    iters, env_steps = (10, 1000) if args.quick else (50, 5000)
+    rounds, iters, env_steps, parts_steps, trainer_steps = (
+        (1, 1, 200, 40, 300) if args.smoke else (4, 2, 1000, 200, 500) if args.quick else (10, 5, 5000, 1000, 3000))
+    trainer_steps = args.trainer_steps or trainer_steps
+    num_envs = [int(n) for n in args.num_envs.split(",")]
 
-    results = {"device": str(jax.devices()[0]), "update_step": [], "env": None, "replay": None}
-    for name, variant, config in AGENTS:
-        results["update_step"].append(bench_update_step(name, variant, config, iters))
-    results["env"] = bench_env(env_steps)
-    buffer = ReplayBuffer(100_000, (80, 80), 4, 1)
-    results["replay"] = {"capacity": 100_000, "bytes_per_transition": buffer.nbytes / buffer.capacity, "total_gib": buffer.nbytes / 2**30}
-
-    print(f"device: {results['device']}")
-    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':48s} {'ms':>8s} {'GFLOP':>8s} {'GFLOP/s':>8s} {'compile s':>9s}")
+    results = {"device": str(jax.devices()[0]), "matmul_peak": bench_matmul_peak()}
+    peak = results["matmul_peak"]["gflops"]
+    results["update_step"] = bench_update_steps(AGENTS, rounds, iters)
     for row in results["update_step"]:
-        print(f"{(row['agent'] + ' ' + row['variant']).strip():48s} {row['ms_per_update']:8.2f} {row['gflop_per_update']:8.3f} "
-              f"{row['achieved_gflops']:8.1f} {row['compile_s']:9.2f}")
+        row["fraction_of_peak"] = row["achieved_gflops"] / peak
+    results["env"] = bench_env(env_steps)
+    results["training"] = bench_parts(parts_steps)
+    results["training"]["trainer_steps_per_s"] = bench_trainer(trainer_steps)
+    results["training"]["trainer_overlap_steps_per_s"] = bench_trainer(trainer_steps, overlap=True)
+    results["training"]["trainer_vs_parts"] = (results["training"]["trainer_steps_per_s"]
+                                               / results["training"]["sum_of_parts_steps_per_s"])
+    results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
+    results["replay"] = bench_replay_memory()
+
+    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s ({results['matmul_peak']['size']}^2)")
+    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':44s} {'ms':>7s} {'GFLOP':>7s} {'GFLOP/s':>8s} "
+          f"{'of peak':>7s} {'compile s':>9s}")
+    for row in results["update_step"]:
+        print(f"{(row['agent'] + ' ' + row['variant']).strip():44s} {row['ms_per_update']:7.2f} "
+              f"{row['gflop_per_update']:7.3f} {row['achieved_gflops']:8.1f} {row['fraction_of_peak']:7.1%} "
+              f"{row['compile_s']:9.2f}")
+    dacan = next(r for r in results["update_step"] if r["agent"] == "dacan")
+    ddqn = next(r for r in results["update_step"] if r["agent"] == "ddqn")
+    print(f"dacan (shared torso) / ddqn update_step: {dacan['ms_per_update'] / ddqn['ms_per_update']:.2f}x")
     env = results["env"]
     print(f"env {env['scenario']}: {env['env_steps_per_s']:.0f} steps/s, bare make_action loop "
           f"{env['bare_steps_per_s']:.0f} steps/s, overhead ratio {env['overhead_ratio']:.2f}")
-    replay = results["replay"]
-    print(f"replay: {replay['bytes_per_transition']:.0f} bytes per transition, {replay['total_gib']:.3f} GiB at 100,000")
+    t = results["training"]
+    print(f"training (dacan, defend_the_center, train_freq {t['train_freq']}): act+env+store {t['act_env_store_ms']:.2f} ms, "
+          f"sample+update {t['sample_update_ms']:.1f} ms -> sum of parts {t['sum_of_parts_steps_per_s']:.1f} steps/s; "
+          f"trainer {t['trainer_steps_per_s']:.1f} steps/s ({t['trainer_vs_parts']:.2f}x the parts), "
+          f"with overlap {t['trainer_overlap_steps_per_s']:.1f}")
+    print("trainer steps/s by env.num_envs: " + ", ".join(f"{n}: {v:.1f}" for n, v in results["num_envs"].items()))
+    r = results["replay"]
+    print(f"replay: {r['bytes_per_transition']:.0f} bytes per transition, {r['buffer_gib']:.3f} GiB at "
+          f"{r['capacity']:,}; process RSS {r['rss_before_gib']:.2f} -> {r['rss_after_gib']:.2f} GiB filling it")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

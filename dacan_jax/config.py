@@ -35,6 +35,7 @@ class EnvConf:
     discretised_turns: Optional[List[float]] = None  # DDQN's turn offsets in degrees (deadly_corridor: 6)
     discretised_turn_step: Optional[float] = None  # or every multiple of this step (defend_the_center: 0.1)
     turn_combine: str = "union"
+    num_envs: int = 1  # engines stepped together, one batched act per step (threads)
 
 
 @dataclass
@@ -74,6 +75,7 @@ class TrainConf:
     train_freq: int = 4
     batch_size: int = 32
     log_every_updates: int = 250
+    overlap: bool = False  # act on parameters one update old while the newest update runs
 
 
 @dataclass
@@ -107,7 +109,7 @@ def register() -> None:
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
-    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf)}
+    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf) if f.name != "num_envs"}
     for name in ("discrete_actions", "discretised_turns"):
         fields[name] = None if fields[name] is None else tuple(fields[name])
     return DoomEnvConfig(seed=seed, **fields)
@@ -133,13 +135,16 @@ def validate(cfg: Config) -> None:
     for name, value in (("train.total_steps", t.total_steps), ("train.train_freq", t.train_freq),
                         ("train.batch_size", t.batch_size), ("train.log_every_updates", t.log_every_updates),
                         ("buffer.capacity", b.capacity), ("checkpoint.every_steps", c.every_steps),
-                        ("checkpoint.keep", c.keep)):
+                        ("checkpoint.keep", c.keep), ("env.num_envs", cfg.env.num_envs)):
         if value < 1:
             raise ValueError(f"{name}={value}; it must be a positive integer")
     if t.learning_starts < 0:
         raise ValueError(f"train.learning_starts={t.learning_starts}; it must be >= 0")
     if t.learning_starts > t.total_steps:
         raise ValueError(f"train.learning_starts={t.learning_starts} is larger than train.total_steps={t.total_steps}")
+    if b.capacity // cfg.env.num_envs < cfg.env.frame_stack + 2:
+        raise ValueError(f"buffer.capacity={b.capacity} is too small for env.num_envs={cfg.env.num_envs}: each engine's "
+                         f"buffer needs >= frame_stack + 2 = {cfg.env.frame_stack + 2} slots")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_env_config(cfg.env, cfg.seed).validate()

@@ -12,6 +12,7 @@ from typing import Any, Callable, NamedTuple
 
 import gymnasium as gym
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from dacan_jax.agents.base import Agent
@@ -41,6 +42,38 @@ def update_due(step: int, learning_starts: int, train_freq: int, buffer: ReplayB
     return step >= learning_starts and step % train_freq == 0 and buffer.can_sample()
 
 
+class Learner:
+    """The training state, the state that ``act`` reads, and the update between them.
+
+    ``overlap=False``: ``act`` reads the newest state, so the step after an update waits for it.
+    ``overlap=True``: ``act`` reads a copy of the online parameters from before the newest update
+    (one update old), so the engine steps and ``act`` runs while that update computes (JAX
+    dispatches it asynchronously and the engine is a separate process). The copy holds only what
+    ``act`` reads (online parameters, step), so the update can still donate the full state.
+    """
+
+    def __init__(self, agent: Agent, state: Any, overlap: bool = False):
+        self.overlap = overlap
+        self._update = agent.update_step
+        self.state = state
+        self.acting = self._acting_copy(state) if overlap else state
+
+    @staticmethod
+    @jax.jit
+    def _acting_copy(state):
+        online = jax.tree.map(jnp.copy, state.params.online)
+        return state._replace(params=state.params._replace(online=online, target=None), opt_states=None,
+                              step=jnp.copy(state.step), key=jnp.copy(state.key))
+
+    def update(self, batch) -> dict:
+        if self.overlap:
+            self.acting = self._acting_copy(self.state)  # dispatched before the update that donates state
+        self.state, metrics = self._update(self.state, batch)
+        if not self.overlap:
+            self.acting = self.state
+        return metrics
+
+
 @dataclasses.dataclass
 class LoopResult:
     state: Any
@@ -63,8 +96,11 @@ def collect_and_learn(
     metrics_every: int = 100,
     seed: int = 0,
     on_episode: Callable[[int, float, int, dict], None] | None = None,
+    overlap: bool = False,
 ) -> LoopResult:
-    """Train for ``total_steps`` environment steps; returns the new state and per-episode returns."""
+    """Train for ``total_steps`` environment steps; returns the new state and per-episode returns.
+    ``overlap``: act on parameters one update old while the newest update runs (see :class:`Learner`)."""
+    learner = Learner(agent, state, overlap)
     obs, info = env.reset(seed=seed)
     key, k_noise = jax.random.split(key)
     noise_state = agent.init_noise(k_noise)
@@ -74,7 +110,7 @@ def collect_and_learn(
     for step in range(total_steps):
         key, k_act = jax.random.split(key)
         next_obs, reward, terminated, truncated, info, noise_state = act_and_store(
-            agent, state, env, buffer, obs, noise_state, k_act
+            agent, learner.acting, env, buffer, obs, noise_state, k_act
         )
         episode_return += reward
         episode_length += 1
@@ -89,11 +125,11 @@ def collect_and_learn(
             noise_state = agent.init_noise(k_noise)
             episode_return, episode_length = 0.0, 0
         if update_due(step + 1, learning_starts, train_freq, buffer):
-            state, metrics = agent.update_step(state, buffer.sample(batch_size))
+            metrics = learner.update(buffer.sample(batch_size))
             updates += 1
             if updates % metrics_every == 0:
                 logged.append(metrics)
-    return LoopResult(state, returns, lengths, logged, total_steps)
+    return LoopResult(learner.state, returns, lengths, logged, total_steps)
 
 
 def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000,

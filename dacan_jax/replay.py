@@ -188,3 +188,67 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))
+
+
+class ReplayPool:
+    """One :class:`ReplayBuffer` per environment of ``env.num_envs`` (each keeps its episodes contiguous,
+    which the frame stacks need), sampled as one: a batch draws from each buffer in proportion to the
+    transitions it holds. ``add(env_index, ...)`` takes the same arguments as ``ReplayBuffer.add`` after it.
+    """
+
+    def __init__(self, num_envs: int, capacity: int, frame_shape: tuple[int, int], frame_stack: int,
+                 num_continuous: int, seed: int = 0):
+        if num_envs < 1 or capacity // num_envs < frame_stack + 2:
+            raise ValueError(f"capacity={capacity} over num_envs={num_envs} leaves {capacity // max(num_envs, 1)} "
+                             f"slots per environment; each needs >= frame_stack + 2 = {frame_stack + 2}")
+        self.buffers = [ReplayBuffer(capacity // num_envs, frame_shape, frame_stack, num_continuous, seed=seed + 1 + i)
+                        for i in range(num_envs)]
+        self.capacity = sum(b.capacity for b in self.buffers)
+        self.rng = np.random.default_rng(seed)
+
+    def add(self, env_index: int, *transition) -> None:
+        self.buffers[env_index].add(*transition)
+
+    @property
+    def transitions_added(self) -> int:
+        return sum(b.transitions_added for b in self.buffers)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(b.nbytes for b in self.buffers)
+
+    def __len__(self) -> int:
+        return sum(len(b) for b in self.buffers)
+
+    def can_sample(self) -> bool:
+        return any(b.can_sample() for b in self.buffers)
+
+    def sample(self, batch_size: int) -> Batch:
+        ready = [b for b in self.buffers if b.can_sample()]
+        if not ready:
+            raise ValueError("the replay buffers hold no complete transition yet; add more before sampling")
+        stored = np.array([min(b.total, b.capacity) for b in ready], dtype=np.float64)  # O(1) weights
+        counts = self.rng.multinomial(batch_size, stored / stored.sum())
+        parts = [b.sample(int(c)) for b, c in zip(ready, counts) if c]
+        return Batch(*(np.concatenate(field) for field in zip(*parts)))
+
+    def state_dict(self) -> dict:
+        states = [b.state_dict() for b in self.buffers]
+        return {
+            "arrays": {f"env{i}_{name}": array for i, s in enumerate(states) for name, array in s["arrays"].items()},
+            "counters": {"per_env": [s["counters"] for s in states]},
+            "rng_state": {"pool": self.rng.bit_generator.state, "per_env": [s["rng_state"] for s in states]},
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if len(state["counters"]["per_env"]) != len(self.buffers):
+            raise ValueError(f"the checkpoint holds {len(state['counters']['per_env'])} replay buffers; this run has "
+                             f"env.num_envs={len(self.buffers)}")
+        for i, buffer in enumerate(self.buffers):
+            prefix = f"env{i}_"
+            buffer.load_state_dict({
+                "arrays": {k[len(prefix):]: v for k, v in state["arrays"].items() if k.startswith(prefix)},
+                "counters": state["counters"]["per_env"][i],
+                "rng_state": state["rng_state"]["per_env"][i],
+            })
+        self.rng.bit_generator.state = state["rng_state"]["pool"]

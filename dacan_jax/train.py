@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 import yaml
@@ -216,10 +217,13 @@ class Checkpointer:
 
 
 def train(cfg, run_dir: Path) -> int:
+    import dataclasses
+
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
     from dacan_jax.envs import HybridDoomEnv, doom_spec
-    from dacan_jax.replay import ReplayBuffer
+    from dacan_jax.envs.vector import ThreadedEnvs
+    from dacan_jax.replay import ReplayBuffer, ReplayPool
 
     # Hydra routes INFO logs to the console: orbax logs every file it renames, jax its backends.
     for name in ("absl", "jax"):
@@ -234,11 +238,17 @@ def train(cfg, run_dir: Path) -> int:
 
     env_config = config_lib.to_env_config(cfg.env, cfg.seed)
     agent = make(cfg.agent.name, doom_spec(env_config), config_lib.to_agent_config(cfg.agent))  # before the engine
-    env = HybridDoomEnv(env_config)
+    num_envs = cfg.env.num_envs
+    frame_shape = (env_config.frame_height, env_config.frame_width)
+    if num_envs == 1:
+        buffer = ReplayBuffer(cfg.buffer.capacity, frame_shape, env_config.frame_stack, agent.action_spec.num_continuous,
+                              seed=cfg.seed)
+    else:
+        buffer = ReplayPool(num_envs, cfg.buffer.capacity, frame_shape, env_config.frame_stack,
+                            agent.action_spec.num_continuous, seed=cfg.seed)
+    envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
     try:
         state = agent.init(jax.random.key(cfg.seed))
-        buffer = ReplayBuffer(cfg.buffer.capacity, (env_config.frame_height, env_config.frame_width),
-                              env_config.frame_stack, agent.action_spec.num_continuous, seed=cfg.seed)
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:
             try:
@@ -246,15 +256,17 @@ def train(cfg, run_dir: Path) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
-        return run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta)
+        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta)
     finally:
-        env.close()
+        envs.close()
 
 
-def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int:
+def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> int:
+    """Step ``len(envs)`` engines with one batched ``act`` per step until ``train.total_steps``
+    agent steps (transitions, summed over engines); update every ``train_freq`` of them."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from dacan_jax.loop import act_and_store, update_due
+    from dacan_jax.loop import Learner, update_due
 
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("{task.fields[info]}"), TimeRemainingColumn())
@@ -264,12 +276,16 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int
         stop["signal"] = signal.Signals(signum).name
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
     step, episodes = int(meta["env_step"]), int(meta["episodes"])
     log = MetricsLog(run_dir, resume_step=step if cfg.resume is not None else None)
-    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
+    learner = Learner(agent, state, overlap=cfg.train.overlap)
+    # One act for all engines: the agent's act vmapped over observations, noise states and keys.
+    act = jax.jit(jax.vmap(agent.act, in_axes=(None, 0, 0, 0, None)))
+    n = len(envs)
 
     def wall() -> float:
         return wall_offset + time.perf_counter() - start
@@ -280,12 +296,20 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int
         if saved["step"] == at_step:
             return  # this step is on disk already (the last periodic save, or the restored one)
         saved["step"] = at_step
-        checkpointer.save(at_step, state, buffer, {"env_step": at_step, "episodes": episodes, "wall_time": wall()})
+        checkpointer.save(at_step, learner.state, buffer, {"env_step": at_step, "episodes": episodes, "wall_time": wall()})
         plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title)
 
-    obs, info = env.reset(seed=cfg.seed + episodes)
-    noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
-    episode_return, episode_length = 0.0, 0
+    def new_noise(episode: int):
+        return agent.init_noise(jax.random.fold_in(noise_key, episode))
+
+    # Engine i starts episode number ``episodes + i``; every new episode takes the next free number.
+    obs, noise = [], []
+    for i, env in enumerate(envs.envs):
+        obs.append(env.reset(seed=cfg.seed + episodes + i)[0])
+        noise.append(new_noise(episodes + i))
+    next_episode_seed = episodes + n
+    noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
+    episode_return, episode_length = [0.0] * n, [0] * n
     recent_returns, recent_kills = collections.deque(maxlen=100), collections.deque(maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
     interrupted = False
@@ -293,38 +317,51 @@ def run_loop(cfg, run_dir, env, agent, state, buffer, checkpointer, meta) -> int
         with Progress(*columns, disable=not sys.stdout.isatty()) as progress:
             task = progress.add_task(title, total=cfg.train.total_steps, completed=step, info="")
             while step < cfg.train.total_steps:
-                # One key per agent step, derived from the step: a resumed run draws the same stream.
-                obs, reward, terminated, truncated, info, noise_state = act_and_store(
-                    agent, state, env, buffer, obs, noise_state, jax.random.fold_in(act_key, step)
-                )
-                step += 1
-                episode_return += reward
-                episode_length += 1
-                if terminated or truncated:
-                    episodes += 1
-                    log.write(kind="episode", step=step, wall_time=wall(), episode=episodes, **{"return": episode_return},
-                              kills=info["kills"], length=episode_length)
-                    recent_returns.append(episode_return)
-                    recent_kills.append(info["kills"])
-                    obs, info = env.reset(seed=cfg.seed + episodes)
-                    noise_state = agent.init_noise(jax.random.fold_in(noise_key, episodes))
-                    episode_return, episode_length = 0.0, 0
-                if update_due(step, cfg.train.learning_starts, cfg.train.train_freq, buffer):
-                    state, metrics = agent.update_step(state, buffer.sample(cfg.train.batch_size))
-                    if int(state.step) % cfg.train.log_every_updates == 0:
-                        now = time.perf_counter()
-                        rate = (step - rate_step) / max(now - rate_time, 1e-9)
-                        rate_step, rate_time = step, now
-                        values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # the only device fetch
-                        log.write(kind="train", step=step, wall_time=wall(), updates=int(state.step), steps_per_s=rate, **values)
-                        line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
-                                f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")
-                        progress.update(task, info=line)
-                        if not sys.stdout.isatty():
-                            print(line, flush=True)
+                # Keys derive from the step counter: a resumed run draws the same streams.
+                keys = jax.random.split(jax.random.fold_in(act_key, step), n)
+                action, noise_state = act(learner.acting, np.stack(obs), noise_state, keys, True)
+                discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
+                results = envs.step([agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)])
+                done_envs = []
+                for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
+                    if step >= cfg.train.total_steps:
+                        break  # the last step's other engines: their transitions would overshoot the budget
+                    buffer_add = buffer.add if n == 1 else (lambda *t, i=i: buffer.add(i, *t))
+                    buffer_add(obs[i][..., -1], int(discrete[i]), continuous[i], reward, terminated, truncated,
+                               next_obs[..., -1])
+                    step += 1
+                    obs[i] = next_obs
+                    episode_return[i] += reward
+                    episode_length[i] += 1
+                    if terminated or truncated:
+                        episodes += 1
+                        log.write(kind="episode", step=step, wall_time=wall(), episode=episodes,
+                                  **{"return": episode_return[i]}, kills=info["kills"], length=episode_length[i])
+                        recent_returns.append(episode_return[i])
+                        recent_kills.append(info["kills"])
+                        obs[i] = envs.envs[i].reset(seed=cfg.seed + next_episode_seed)[0]
+                        done_envs.append((i, next_episode_seed))
+                        next_episode_seed += 1
+                        episode_return[i], episode_length[i] = 0.0, 0
+                    if update_due(step, cfg.train.learning_starts, cfg.train.train_freq, buffer):
+                        metrics = learner.update(buffer.sample(cfg.train.batch_size))
+                        if int(learner.state.step) % cfg.train.log_every_updates == 0:
+                            now = time.perf_counter()
+                            rate = (step - rate_step) / max(now - rate_time, 1e-9)
+                            rate_step, rate_time = step, now
+                            values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
+                            log.write(kind="train", step=step, wall_time=wall(), updates=int(learner.state.step),
+                                      steps_per_s=rate, **values)
+                            line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
+                                    f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")
+                            progress.update(task, info=line)
+                            if not sys.stdout.isatty():
+                                print(line, flush=True)
+                    if step % cfg.checkpoint.every_steps == 0:
+                        save(step)
+                for i, seed in done_envs:  # a fresh noise process for each new episode
+                    noise_state = jax.tree.map(lambda all_, new: all_.at[i].set(new), noise_state, new_noise(seed))
                 progress.update(task, completed=step)
-                if step % cfg.checkpoint.every_steps == 0:
-                    save(step)
                 if stop["signal"] is not None:
                     interrupted = True
                     break

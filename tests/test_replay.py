@@ -123,3 +123,26 @@ def test_can_sample_agrees_with_len_at_every_step():
         end = rng.uniform() < 0.3
         buffer.add(frame, 0, [0.0], 0.0, end, False, frame)
         assert buffer.can_sample() == (len(buffer) > 0)
+
+
+def test_replay_pool_samples_from_every_engine_and_round_trips():
+    from dacan_jax.replay import ReplayPool
+
+    pool = ReplayPool(3, 300, FRAME, 2, 1, seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(120):
+        for i in range(3):
+            frame = np.full(FRAME, 10 * i + 1, np.uint8)  # engine i's frames are all 10 i + 1
+            pool.add(i, frame, 0, np.zeros(1, np.float32), float(i), False, t % 30 == 29, frame)
+    assert pool.transitions_added == 360 and pool.can_sample()
+    batch = pool.sample(600)
+    assert batch.obs.shape == (600, *FRAME, 2)
+    counts = np.bincount(batch.reward.astype(int), minlength=3)
+    assert counts.min() > 150  # every engine's buffer is drawn from, about evenly
+    np.testing.assert_array_equal(batch.obs[..., 0][:, 0, 0], 10 * batch.reward.astype(int) + 1)  # stacks stay per engine
+    state = pool.state_dict()
+    fresh = ReplayPool(3, 300, FRAME, 2, 1, seed=9)
+    fresh.load_state_dict(state)
+    np.testing.assert_array_equal(fresh.sample(50).obs, pool.sample(50).obs)
+    with pytest.raises(ValueError, match="env.num_envs=2"):
+        ReplayPool(2, 300, FRAME, 2, 1).load_state_dict(state)

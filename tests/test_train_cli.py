@@ -231,3 +231,37 @@ def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint
     assert evaluation.stdout.splitlines()[0].startswith(f"evaluating {agent} on {experiment}")
     summary = json.loads((run_dir / "evaluation" / "step_200.json").read_text())
     assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0
+
+
+def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_path):
+    """env.num_envs=3: one transition per agent step in the per-engine buffers, and every finished
+    episode's transitions contiguous in its engine's buffer with the length the CSV logged."""
+    import jax
+
+    from dacan_jax.agents import DacanConfig, make
+    from dacan_jax.envs import DoomEnvConfig, doom_spec
+    from dacan_jax.replay import ReplayPool
+    from dacan_jax.train import Checkpointer
+
+    run_dir = tmp_path / "run"
+    result = run_train("env.num_envs=3", "train.total_steps=450", "checkpoint.every_steps=450", "buffer.capacity=3000",
+                       "train.learning_starts=64", "train.log_every_updates=10", "train.batch_size=16",
+                       f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "done: 450 steps" in result.stdout
+    agent = make("dacan", doom_spec(DoomEnvConfig(scenario="defend_the_center")), DacanConfig())
+    pool = ReplayPool(3, 3000, (80, 80), 4, 1)
+    _, meta = Checkpointer(run_dir / "checkpoints", 2, True).restore(agent.init(jax.random.key(0)), pool)
+    assert meta["env_step"] == 450 and pool.transitions_added == 450
+    assert all(b.transitions_added > 100 for b in pool.buffers)  # every engine stepped
+    stored_lengths = []
+    for b, counters in zip(pool.buffers, meta["buffer_counters"]["per_env"]):
+        ends = np.flatnonzero(~b.has_transition[: b.total])  # an episode's final-frame slot
+        if counters["in_episode"]:
+            ends = ends[ends != b.total - 1]  # the episode running at the save, cut on restore
+        starts = np.r_[0, ends[:-1] + 1]
+        stored_lengths += (ends - starts).tolist()
+        for start, end in zip(starts, ends):
+            assert (b.episode_start[start:end + 1] == start).all()  # one episode, contiguous
+    logged = sorted(int(r["length"]) for r in read_rows(run_dir) if r["kind"] == "episode")
+    assert logged and sorted(stored_lengths) == logged

@@ -1,0 +1,36 @@
+"""The benchmark command runs and its JSON has every field, positive (no timing thresholds here)."""
+
+import json
+import subprocess
+import sys
+
+
+def positive_numbers(tree, path=""):
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            yield from positive_numbers(value, f"{path}.{key}")
+    elif isinstance(tree, list):
+        for i, value in enumerate(tree):
+            yield from positive_numbers(value, f"{path}[{i}]")
+    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+        yield path, tree
+
+
+def test_benchmark_smoke_writes_every_field(tmp_path):
+    out = tmp_path / "bench.json"
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.benchmark", "--smoke", "--num-envs", "1,2", "--json", str(out)],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    data = json.loads(out.read_text())
+    assert {r["agent"] for r in data["update_step"]} == {"dacan", "ddqn", "ddpg", "maddpg", "nnc"}
+    for row in data["update_step"]:
+        assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak", "compile_s"}
+    assert set(data["training"]) >= {"act_env_store_ms", "sample_update_ms", "sum_of_parts_steps_per_s",
+                                     "trainer_steps_per_s", "trainer_overlap_steps_per_s", "trainer_vs_parts"}
+    assert set(data["num_envs"]) == {"1", "2"}
+    assert set(data["env"]) >= {"env_steps_per_s", "bare_steps_per_s", "overhead_ratio"}
+    assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
+    assert data["matmul_peak"]["gflops"] > 0
+    numbers = dict(positive_numbers(data))
+    assert len(numbers) > 40 and all(v > 0 for v in numbers.values()), {k: v for k, v in numbers.items() if v <= 0}
+    assert "of peak" in result.stdout and "trainer steps/s by env.num_envs" in result.stdout
