@@ -283,9 +283,16 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
     learner = Learner(agent, state, overlap=cfg.train.overlap)
-    # One act for all engines: the agent's act vmapped over observations, noise states and keys.
-    act = jax.jit(jax.vmap(agent.act, in_axes=(None, 0, 0, 0, None)))
     n = len(envs)
+
+    @jax.jit
+    def act(state, obs, noise_state, step):
+        """One act for all engines: the agent's act vmapped over observations, noise states and keys.
+        The keys derive from the step counter (so a resumed run draws the same streams), in here
+        because PRNG ops run eagerly outside jit cost about a millisecond each on the host."""
+        keys = jax.random.split(jax.random.fold_in(act_key, step), n)
+        return jax.vmap(agent.act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
+
 
     def wall() -> float:
         return wall_offset + time.perf_counter() - start
@@ -317,9 +324,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
         with Progress(*columns, disable=not sys.stdout.isatty()) as progress:
             task = progress.add_task(title, total=cfg.train.total_steps, completed=step, info="")
             while step < cfg.train.total_steps:
-                # Keys derive from the step counter: a resumed run draws the same streams.
-                keys = jax.random.split(jax.random.fold_in(act_key, step), n)
-                action, noise_state = act(learner.acting, np.stack(obs), noise_state, keys, True)
+                action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
                 discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
                 results = envs.step([agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)])
                 done_envs = []
