@@ -57,8 +57,9 @@ def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: 
 
 def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) -> list[dict]:
     """ms per ``update_step`` of each agent at batch 32, 80x80x4, with XLA's FLOP count and compile
-    time. The agents take turns, ``iters`` calls each per round, and each reports its median round:
-    on a shared, noisy machine the ratios between agents hold better than one long run each."""
+    time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the same round. The agents
+    take turns, ``iters`` calls each per round, and each reports its median round: on a shared, noisy
+    machine ratios measured side by side hold better than one long run each. Returns (rows, peak)."""
     prepared = []
     for name, variant, config in agents:
         agent = make(name, BENCH_SPEC, config)
@@ -73,7 +74,18 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
         jax.block_until_ready(state)
         prepared.append({"name": name, "variant": variant, "agent": agent, "state": state, "batch": batch,
                          "flops": float(cost.get("flops", float("nan"))), "compile_s": compile_s, "times": []})
+    size = 2048
+    a, b = (jax.random.normal(jax.random.key(i), (size, size), jax.numpy.float32) for i in (0, 1))
+    matmul = jax.jit(lambda a, b: a @ b)
+    jax.block_until_ready(matmul(a, b))
+    peaks = []  # the matmul ceiling, measured in every round next to the updates it is compared with
     for _ in range(rounds):
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            jax.block_until_ready(matmul(a, b))
+            best = min(best, time.perf_counter() - start)
+        peaks.append(2 * size**3 / best / 1e9)
         for p in prepared:
             state = p["state"]
             start = time.perf_counter()
@@ -85,24 +97,11 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
     rows = []
     for p in prepared:
         seconds = float(np.median(p["times"]))
+        fractions = [p["flops"] / 1e9 / t / peak for t, peak in zip(p["times"], peaks)]
         rows.append({"agent": p["name"], "variant": p["variant"], "ms_per_update": 1e3 * seconds,
                      "gflop_per_update": p["flops"] / 1e9, "achieved_gflops": p["flops"] / 1e9 / seconds,
-                     "compile_s": p["compile_s"]})
-    return rows
-
-
-def bench_matmul_peak(size: int = 2048, iters: int = 10) -> dict:
-    """Dense f32 matmul GFLOP/s of this machine: the reference ceiling for update_step."""
-    a = jax.random.normal(jax.random.key(0), (size, size), jax.numpy.float32)
-    b = jax.random.normal(jax.random.key(1), (size, size), jax.numpy.float32)
-    matmul = jax.jit(lambda a, b: a @ b)
-    jax.block_until_ready(matmul(a, b))
-    best = float("inf")
-    for _ in range(iters):  # the best of several: a ceiling, not an average
-        start = time.perf_counter()
-        jax.block_until_ready(matmul(a, b))
-        best = min(best, time.perf_counter() - start)
-    return {"size": size, "gflops": 2 * size**3 / best / 1e9}
+                     "fraction_of_peak": float(np.median(fractions)), "compile_s": p["compile_s"]})
+    return rows, float(np.median(peaks))
 
 
 def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_center") -> dict:
@@ -223,11 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     trainer_steps = args.trainer_steps or trainer_steps
     num_envs = [int(n) for n in args.num_envs.split(",")]
 
-    results = {"device": str(jax.devices()[0]), "matmul_peak": bench_matmul_peak()}
-    peak = results["matmul_peak"]["gflops"]
-    results["update_step"] = bench_update_steps(AGENTS, rounds, iters)
-    for row in results["update_step"]:
-        row["fraction_of_peak"] = row["achieved_gflops"] / peak
+    results = {"device": str(jax.devices()[0])}
+    results["update_step"], peak = bench_update_steps(AGENTS, rounds, iters)
+    results["matmul_peak"] = {"size": 2048, "gflops": peak}
     results["env"] = bench_env(env_steps)
     results["training"] = bench_parts(parts_steps)
     results["training"]["trainer_steps_per_s"] = bench_trainer(trainer_steps)
@@ -237,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["replay"] = bench_replay_memory()
 
-    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s ({results['matmul_peak']['size']}^2)")
+    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2, median of the rounds)")
     print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':44s} {'ms':>7s} {'GFLOP':>7s} {'GFLOP/s':>8s} "
           f"{'of peak':>7s} {'compile s':>9s}")
     for row in results["update_step"]:
