@@ -24,7 +24,7 @@ import time
 import jax
 import numpy as np
 
-from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
 from dacan_jax.loop import act_and_store, collect_and_learn
 from dacan_jax.replay import Batch, ReplayBuffer
@@ -40,6 +40,7 @@ AGENTS = (
     ("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap")),
     ("maddpg", "3 actors", MaddpgConfig()),
     ("nnc", "", NncConfig()),
+    ("hybrid_sac", "twin critics", HybridSacConfig()),
 )
 
 

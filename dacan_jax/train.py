@@ -29,11 +29,11 @@ CONF_DIR = Path(__file__).parent / "conf"
 CSV_FIELDS = (
     "kind", "step", "wall_time", "episode", "return", "kills", "length", "updates", "critic_loss",
     "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean", "advantage_mean", "entropy",
-    "epsilon", "steps_per_s",
+    "epsilon", "alpha_discrete", "alpha_continuous", "steps_per_s",
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",
-                  "advantage_mean", "entropy", "epsilon")
+                  "advantage_mean", "entropy", "epsilon", "alpha_discrete", "alpha_continuous")
 
 
 class UsageError(Exception):

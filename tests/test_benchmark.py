@@ -22,7 +22,7 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     data = json.loads(out.read_text())
-    assert {r["agent"] for r in data["update_step"]} == {"dacan", "ddqn", "ddpg", "maddpg", "nnc"}
+    assert {r["agent"] for r in data["update_step"]} == {"dacan", "ddqn", "ddpg", "maddpg", "nnc", "hybrid_sac"}
     for row in data["update_step"]:
         assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak", "compile_s"}
     assert set(data["training"]) >= {"act_env_store_ms", "sample_update_ms", "sum_of_parts_steps_per_s",

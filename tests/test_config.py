@@ -20,7 +20,8 @@ def test_every_registered_agent_has_a_default_and_a_paper_yaml():
 
 @pytest.mark.parametrize("choice", group_choices("agent"))
 def test_agent_yaml_equals_the_library_default_or_paper_config(choice):
-    name, _, paper = choice.partition("_")
+    paper = choice.endswith("_paper")
+    name = choice[: -len("_paper")] if paper else choice
     config_cls = REGISTRY[name][1]
     composed = config_lib.to_agent_config(compose(f"agent={choice}").agent)
     assert composed == (config_cls.paper() if paper else config_cls())

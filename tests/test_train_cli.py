@@ -185,7 +185,7 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
     "args, message",
     [
         (["experiment=defend_the_centre"], "unknown experiment 'defend_the_centre'; valid choices: deadly_corridor, defend_the_center"),
-        (["agent=sac"], "unknown agent 'sac'; valid choices: dacan, dacan_paper"),
+        (["agent=sac"], "unknown agent 'sac'; valid choices: dacan, dacan_paper, ddpg, ddpg_paper, ddqn, ddqn_paper, hybrid_sac,"),
         (["train.total_steps=0"], "train.total_steps=0; it must be a positive integer"),
         (["train.learning_starts=500", "train.total_steps=100"], "train.learning_starts=500 is larger than train.total_steps=100"),
         (["train.batch_size=64", "buffer.capacity=32"], "train.batch_size=64 is larger than buffer.capacity=32"),
@@ -216,7 +216,8 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.parametrize("agent, experiment", [("ddqn", "defend_the_center"), ("ddpg", "deadly_corridor"),
-                                               ("maddpg", "defend_the_center"), ("nnc", "deadly_corridor")])
+                                               ("maddpg", "defend_the_center"), ("nnc", "deadly_corridor"),
+                                               ("hybrid_sac", "defend_the_center"), ("hybrid_sac", "deadly_corridor")])
 def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint(tmp_path, agent, experiment):
     run_dir = tmp_path / "run"
     result = run_train(f"agent={agent}", f"experiment={experiment}", "train.total_steps=200", "checkpoint.every_steps=200",

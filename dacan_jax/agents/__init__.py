@@ -14,6 +14,7 @@ from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget
 from dacan_jax.agents.dacan import DacanConfig, DacanState, make_dacan
 from dacan_jax.agents.ddpg import DdpgConfig, DdpgState, make_ddpg
 from dacan_jax.agents.ddqn import DdqnConfig, DdqnState, make_ddqn
+from dacan_jax.agents.hybrid_sac import HybridSacConfig, HybridSacState, make_hybrid_sac
 from dacan_jax.agents.maddpg import MaddpgConfig, make_maddpg
 from dacan_jax.agents.nnc import NncConfig, NncState, make_nnc
 from dacan_jax.envs.spec import EnvSpec
@@ -25,6 +26,7 @@ REGISTRY: dict[str, tuple[Callable[[EnvSpec, Any], Agent], type]] = {
     "ddpg": (make_ddpg, DdpgConfig),
     "maddpg": (make_maddpg, MaddpgConfig),
     "nnc": (make_nnc, NncConfig),
+    "hybrid_sac": (make_hybrid_sac, HybridSacConfig),
 }
 
 
@@ -41,6 +43,6 @@ def make(name: str, env_spec: EnvSpec, config: Any | None = None) -> Agent:
 
 __all__ = [
     "REGISTRY", "Action", "ActionSpec", "Agent", "DacanConfig", "DacanState", "DdpgConfig", "DdpgState", "DdqnConfig",
-    "DdqnState", "MaddpgConfig", "NncConfig", "NncState", "OnlineAndTarget", "make", "make_dacan", "make_ddpg",
-    "make_ddqn", "make_maddpg", "make_nnc",
+    "DdqnState", "HybridSacConfig", "HybridSacState", "MaddpgConfig", "NncConfig", "NncState", "OnlineAndTarget", "make", "make_dacan", "make_ddpg",
+    "make_ddqn", "make_hybrid_sac", "make_maddpg", "make_nnc",
 ]

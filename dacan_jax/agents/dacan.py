@@ -8,6 +8,7 @@ The losses, one function each, in the paper's notation (batch of N transitions, 
                  (the paper's objective, maximised; the other actors' actions come from their targets)
 - discrete actor J_{mu_d} = 1/N sum_i -log mu_d(a_i | s_i) * A(s_i, a_i),  A = Q - V,
                  V(s) = sum_a mu_d(a | s) Q(s, a_c, a)  (the policy-weighted mean; A is not differentiated)
+                 or, with ``discrete_actor_loss="expected"``, 1/N sum_i -sum_k mu_d(k | s_i) A(s_i, k)
 - targets        theta' <- tau * theta + (1 - tau) * theta'  for every network (Polyak, DDPG's tau)
 
 ``update_step`` computes all of them from one batch and the same parameters, takes one gradient
@@ -32,6 +33,9 @@ from dacan_jax.noise import NoiseConfig, make_noise
 from dacan_jax.replay import Batch
 
 
+DISCRETE_ACTOR_LOSSES = ("sampled", "expected")
+
+
 @dataclasses.dataclass(frozen=True)
 class DacanConfig:
     """DACAN's hyperparameters. Defaults are the ones that learn; ``paper()`` is section 10."""
@@ -47,6 +51,9 @@ class DacanConfig:
     # never raises an action that is never taken: epsilon keeps all of them in the data.
     discrete_epsilon: float = 0.1
     shared_torso: bool = True
+    # "sampled": the paper's -log pi(a_i|s_i) A(s_i, a_i) at the stored action; "expected": the exact
+    # expectation -sum_k pi_k(s_i) A(s_i, k) over every discrete action (the critic scores them all).
+    discrete_actor_loss: str = "sampled"
     torso_features: int = 1568
     actor_to_critic: int = 1568
     noise: NoiseConfig = NoiseConfig()
@@ -66,6 +73,8 @@ class DacanConfig:
         for name in ("critic_learning_rate", "actor_learning_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
+        if self.discrete_actor_loss not in DISCRETE_ACTOR_LOSSES:
+            raise ValueError(f"discrete_actor_loss={self.discrete_actor_loss!r}; valid: {', '.join(DISCRETE_ACTOR_LOSSES)}")
         if not 0.0 <= self.discrete_epsilon <= 1.0:
             raise ValueError(f"discrete_epsilon={self.discrete_epsilon!r}; it must lie in [0, 1]")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
@@ -132,6 +141,13 @@ def discrete_actor_loss(logits: jax.Array, action_discrete: jax.Array, advantage
     return jnp.mean(-log_prob_taken * jax.lax.stop_gradient(adv_taken))
 
 
+def expected_discrete_actor_loss(logits: jax.Array, advantage: jax.Array) -> jax.Array:
+    """J_{mu_d} = mean_i -sum_k mu_d(k | s_i) A(s_i, k): the expectation of the sampled loss's policy
+    gradient over a_d ~ mu_d, computed exactly (a departure from the paper, ``discrete_actor_loss``)."""
+    chex.assert_equal_shape([logits, advantage])
+    return jnp.mean(-jnp.sum(jax.nn.softmax(logits) * jax.lax.stop_gradient(advantage), axis=-1))
+
+
 def entropy(logits: jax.Array) -> jax.Array:
     """(B,) entropy of softmax(logits)."""
     log_probs = jax.nn.log_softmax(logits)
@@ -178,7 +194,10 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         probs = jax.nn.softmax(logits)
         advantage = discrete_advantage(q, probs)
         policy_entropy = entropy(logits)
-        loss_discrete = discrete_actor_loss(logits, batch.action_discrete, advantage)
+        if config.discrete_actor_loss == "expected":
+            loss_discrete = expected_discrete_actor_loss(logits, advantage)
+        else:
+            loss_discrete = discrete_actor_loss(logits, batch.action_discrete, advantage)
         loss_discrete = loss_discrete - config.entropy_coef * jnp.mean(policy_entropy)
 
         total = loss_critic + loss_continuous + loss_discrete

@@ -14,3 +14,4 @@ shared_torso: true
 noise:
   kind: simplex
   scale: 0.2
+discrete_actor_loss: sampled  # the paper's; "expected" sums over every discrete action
