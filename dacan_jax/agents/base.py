@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, Generic, NamedTuple, TypeVar
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -70,3 +72,24 @@ def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> optax.G
     if max_grad_norm is None:
         return adam
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam)
+
+
+def validate_common(config) -> None:
+    """The checks every agent config shares, for the fields it has: gamma in [0, 1], tau in (0, 1],
+    every ``*learning_rate`` > 0, ``max_grad_norm`` > 0 or None; a ``ValueError`` naming the value."""
+    fields = {f.name for f in dataclasses.fields(config)}
+    if "gamma" in fields and not 0.0 <= config.gamma <= 1.0:
+        raise ValueError(f"gamma={config.gamma!r}; it must lie in [0, 1]")
+    if "tau" in fields and not 0.0 < config.tau <= 1.0:
+        raise ValueError(f"tau={config.tau!r}; it must lie in (0, 1]")
+    for name in sorted(f for f in fields if f.endswith("learning_rate")):
+        if not getattr(config, name) > 0:
+            raise ValueError(f"{name}={getattr(config, name)!r}; it must be > 0")
+    if "max_grad_norm" in fields and config.max_grad_norm is not None and not config.max_grad_norm > 0:
+        raise ValueError(f"max_grad_norm={config.max_grad_norm!r}; it must be > 0 or None")
+
+
+def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Array, explore) -> tuple[jax.Array, object]:
+    """a_c = mu_c(s) + N while exploring (mu_c(s) when not), clipped to [-1, 1]; the noise's next state."""
+    perturbation, noise_state = noise.sample(noise_state, key)
+    return jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0), noise_state

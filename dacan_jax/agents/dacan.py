@@ -26,7 +26,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak, validate_common,
+)
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
 from dacan_jax.noise import NoiseConfig, make_noise
@@ -66,19 +68,11 @@ class DacanConfig:
         )
 
     def validate(self) -> None:
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"tau={self.tau!r}; it must lie in (0, 1]")
-        for name in ("critic_learning_rate", "actor_learning_rate"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
+        validate_common(self)
         if self.discrete_actor_loss not in DISCRETE_ACTOR_LOSSES:
             raise ValueError(f"discrete_actor_loss={self.discrete_actor_loss!r}; valid: {', '.join(DISCRETE_ACTOR_LOSSES)}")
         if not 0.0 <= self.discrete_epsilon <= 1.0:
             raise ValueError(f"discrete_epsilon={self.discrete_epsilon!r}; it must lie in [0, 1]")
-        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
         self.noise.validate()
 
 
@@ -282,8 +276,7 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         uniform = jax.random.randint(k_uniform, (), 0, env_spec.num_discrete)
         sampled = jnp.where(jax.random.uniform(k_epsilon) < config.discrete_epsilon, uniform, sampled)
         discrete = jnp.where(explore, sampled, jnp.argmax(logits))
-        perturbation, noise_state = noise.sample(noise_state, k_noise)
-        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
     return Agent(

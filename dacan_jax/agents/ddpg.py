@@ -25,7 +25,9 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.action_maps import ButtonMapping
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak, validate_common,
+)
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
 from dacan_jax.noise import NoiseConfig, make_noise
@@ -55,15 +57,7 @@ class DdpgConfig:
         return cls(tau=0.001, max_grad_norm=None)
 
     def validate(self) -> None:
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"tau={self.tau!r}; it must lie in (0, 1]")
-        for name in ("critic_learning_rate", "actor_learning_rate"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
-        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        validate_common(self)
         if self.stacked_apply not in ("vmap", "unroll"):
             raise ValueError(f"stacked_apply={self.stacked_apply!r}; valid: vmap, unroll")
         self.noise.validate()
@@ -190,8 +184,7 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
 
     def act(state: DdpgState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         mean_action = policy(state.params.online, obs)
-        perturbation, noise_state = noise.sample(noise_state, key)
-        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        continuous, noise_state = explore_continuous(noise, noise_state, key, mean_action, explore)
         return Action(jnp.zeros((), jnp.int32), continuous), noise_state
 
     return Agent(

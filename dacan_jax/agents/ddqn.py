@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.action_maps import TurnTable
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, validate_common
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import QNetwork
 from dacan_jax.replay import Batch
@@ -45,12 +45,7 @@ class DdqnConfig:
         return cls(max_grad_norm=None)
 
     def validate(self) -> None:
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
-        if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate={self.learning_rate!r}; it must be > 0")
-        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        validate_common(self)
         for name in ("target_update_period", "epsilon_decay_updates"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)!r}; it must be a positive integer")

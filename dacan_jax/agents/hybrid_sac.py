@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak, validate_common
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import BaseNetwork, xavier
 from dacan_jax.replay import Batch
@@ -62,15 +62,9 @@ class HybridSacConfig:
         return cls(max_grad_norm=None)
 
     def validate(self) -> None:
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma={self.gamma!r}; it must lie in [0, 1]")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"tau={self.tau!r}; it must lie in (0, 1]")
-        for name in ("critic_learning_rate", "actor_learning_rate", "alpha_learning_rate", "initial_alpha"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)!r}; it must be > 0")
-        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
-            raise ValueError(f"max_grad_norm={self.max_grad_norm!r}; it must be > 0 or None")
+        validate_common(self)
+        if not self.initial_alpha > 0:
+            raise ValueError(f"initial_alpha={self.initial_alpha!r}; it must be > 0")
         if not 0.0 <= self.target_entropy_discrete_ratio <= 1.0:
             raise ValueError(f"target_entropy_discrete_ratio={self.target_entropy_discrete_ratio!r}; it must lie in [0, 1]")
 

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak
 from dacan_jax.agents.dacan import mixed_continuous_actions
 from dacan_jax.agents.ddpg import (
     ActorCriticOptStates,
@@ -101,8 +101,7 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
         online = state.params.online
         features = networks.features(online.critic, obs[None])
         mean_action = networks.actions(online.actors, networks.actor_input(features, obs[None]))[0]
-        perturbation, noise_state = noise.sample(noise_state, key)
-        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        continuous, noise_state = explore_continuous(noise, noise_state, key, mean_action, explore)
         return Action(jnp.zeros((), jnp.int32), continuous), noise_state
 
     return Agent(

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak
+from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
 from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
 from dacan_jax.envs.spec import EnvSpec
@@ -144,8 +144,7 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
         discrete = jnp.where(explore, epsilon_greedy(k_discrete, q, epsilon(state.step)), jnp.argmax(q))
         features = actor_critic.features(online.actor_critic.critic, obs[None])
         mean_action = actor_critic.actions(online.actor_critic.actors, actor_critic.actor_input(features, obs[None]))[0]
-        perturbation, noise_state = noise.sample(noise_state, k_noise)
-        continuous = jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0)
+        continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
     return Agent(
