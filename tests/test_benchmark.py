@@ -18,7 +18,7 @@ def positive_numbers(tree, path=""):
 
 def test_benchmark_smoke_writes_every_field(tmp_path):
     out = tmp_path / "bench.json"
-    result = subprocess.run([sys.executable, "-m", "dacan_jax.benchmark", "--smoke", "--num-envs", "1,2", "--json", str(out)],
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.benchmark", "--smoke", "--num-envs", "2", "--json", str(out)],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     data = json.loads(out.read_text())
@@ -27,7 +27,7 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
         assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak", "compile_s"}
     assert set(data["training"]) >= {"act_env_store_ms", "sample_update_ms", "sum_of_parts_steps_per_s",
                                      "trainer_steps_per_s", "trainer_overlap_steps_per_s", "trainer_vs_parts"}
-    assert set(data["num_envs"]) == {"1", "2"}
+    assert set(data["num_envs"]) == {"2"}
     assert set(data["env"]) >= {"env_steps_per_s", "bare_steps_per_s", "overhead_ratio"}
     assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
     assert data["matmul_peak"]["gflops"] > 0

@@ -86,7 +86,9 @@ def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
 def test_evaluate_a_named_checkpoint_as_gif(tiny_run):
     from PIL import Image
 
-    _, run_dir, _ = tiny_run
+    experiment, run_dir, _ = tiny_run
+    if experiment != "defend_the_center":
+        pytest.skip("the gif path is the same for every experiment; one is enough")
     result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1", "checkpoint=200",
                              "video=true", "video_format=gif"], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
