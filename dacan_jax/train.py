@@ -293,7 +293,6 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
         keys = jax.random.split(jax.random.fold_in(act_key, step), n)
         return jax.vmap(agent.act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
 
-
     def wall() -> float:
         return wall_offset + time.perf_counter() - start
 
