@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import csv
+import functools
 import logging
 import os
 import signal
@@ -316,6 +317,8 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     next_episode_seed = episodes + n
     noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
     episode_return, episode_length = [0.0] * n, [0] * n
+    # Engine i's transitions go to its own buffer when there are several.
+    add_transition = [buffer.add] if n == 1 else [functools.partial(buffer.add, i) for i in range(n)]
     recent_returns, recent_kills = collections.deque(maxlen=100), collections.deque(maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
     interrupted = False
@@ -330,8 +333,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
                     if step >= cfg.train.total_steps:
                         break  # the last step's other engines: their transitions would overshoot the budget
-                    buffer_add = buffer.add if n == 1 else (lambda *t, i=i: buffer.add(i, *t))
-                    buffer_add(obs[i][..., -1], int(discrete[i]), continuous[i], reward, terminated, truncated,
+                    add_transition[i](obs[i][..., -1], int(discrete[i]), continuous[i], reward, terminated, truncated,
                                next_obs[..., -1])
                     step += 1
                     obs[i] = next_obs

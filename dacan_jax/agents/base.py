@@ -93,3 +93,11 @@ def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Arra
     """a_c = mu_c(s) + N while exploring (mu_c(s) when not), clipped to [-1, 1]; the noise's next state."""
     perturbation, noise_state = noise.sample(noise_state, key)
     return jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0), noise_state
+
+
+def make_agent(name: str, config: Any, networks: Any, init, init_noise, act, update_step, action_spec: ActionSpec,
+               to_env_action=identity_env_action) -> Agent:
+    """The :class:`Agent` of pure ``act`` and ``update_step``: both jitted, the training state donated."""
+    return Agent(name=name, config=config, networks=networks, init=init, init_noise=init_noise, act=jax.jit(act),
+                 update_step=jax.jit(update_step, donate_argnums=0), pure_update_step=update_step,
+                 action_spec=action_spec, to_env_action=to_env_action)

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
@@ -279,14 +279,5 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
-    return Agent(
-        name="dacan",
-        config=config,
-        networks=networks,
-        init=init,
-        init_noise=init_noise,
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(env_spec.num_discrete, env_spec.num_continuous),
-    )
+    return make_agent("dacan", config, networks, init, init_noise, act, update_step,
+                      ActionSpec(env_spec.num_discrete, env_spec.num_continuous))

@@ -26,7 +26,7 @@ import optax
 
 from dacan_jax.agents.action_maps import ButtonMapping
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
@@ -187,15 +187,5 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
         continuous, noise_state = explore_continuous(noise, noise_state, key, mean_action, explore)
         return Action(jnp.zeros((), jnp.int32), continuous), noise_state
 
-    return Agent(
-        name="ddpg",
-        config=config,
-        networks=networks,
-        init=init,
-        init_noise=init_noise,
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(1, m),
-        to_env_action=buttons.to_env_action,
-    )
+    return make_agent("ddpg", config, networks, init, init_noise,
+                      act, update_step, ActionSpec(1, m), buttons.to_env_action)

@@ -21,7 +21,9 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.action_maps import TurnTable
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, validate_common
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, make_agent, make_optimizer, validate_common,
+)
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import QNetwork
 from dacan_jax.replay import Batch
@@ -135,15 +137,5 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
         index = jnp.where(explore, epsilon_greedy(key, q, epsilon), jnp.argmax(q))
         return Action(index.astype(jnp.int32), jnp.zeros((0,), jnp.float32)), noise_state
 
-    return Agent(
-        name="ddqn",
-        config=config,
-        networks=network,
-        init=init,
-        init_noise=lambda key: (),  # epsilon-greedy keeps no noise state
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(len(table), 0),
-        to_env_action=table.to_env_action,
-    )
+    return make_agent("ddqn", config, network, init, lambda key: (),
+                      act, update_step, ActionSpec(len(table), 0), table.to_env_action)

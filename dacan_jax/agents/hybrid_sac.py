@@ -32,7 +32,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, make_optimizer, polyak, validate_common
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, make_agent, make_optimizer, polyak, validate_common,
+)
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import BaseNetwork, xavier
 from dacan_jax.replay import Batch
@@ -278,14 +280,4 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         continuous = jnp.where(explore, sampled_c[0], jnp.tanh(mean[0]))
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
-    return Agent(
-        name="hybrid_sac",
-        config=config,
-        networks=(critic, policy),
-        init=init,
-        init_noise=lambda key: (),  # the policy is stochastic; no noise process
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(k, n),
-    )
+    return make_agent("hybrid_sac", config, (critic, policy), init, lambda key: (), act, update_step, ActionSpec(k, n))

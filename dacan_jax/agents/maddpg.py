@@ -20,7 +20,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak,
+)
 from dacan_jax.agents.dacan import mixed_continuous_actions
 from dacan_jax.agents.ddpg import (
     ActorCriticOptStates,
@@ -104,15 +106,5 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
         continuous, noise_state = explore_continuous(noise, noise_state, key, mean_action, explore)
         return Action(jnp.zeros((), jnp.int32), continuous), noise_state
 
-    return Agent(
-        name="maddpg",
-        config=config,
-        networks=networks,
-        init=init,
-        init_noise=init_noise,
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(1, m),
-        to_env_action=buttons.to_env_action,
-    )
+    return make_agent("maddpg", config, networks, init, init_noise,
+                      act, update_step, ActionSpec(1, m), buttons.to_env_action)

@@ -21,7 +21,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from dacan_jax.agents.base import Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_optimizer, polyak
+from dacan_jax.agents.base import (
+    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak,
+)
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
 from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
 from dacan_jax.envs.spec import EnvSpec
@@ -147,14 +149,5 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
         continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
-    return Agent(
-        name="nnc",
-        config=config,
-        networks=(q_network, actor_critic),
-        init=init,
-        init_noise=init_noise,
-        act=jax.jit(act),
-        update_step=jax.jit(update_step, donate_argnums=0),
-        pure_update_step=update_step,
-        action_spec=ActionSpec(env_spec.num_discrete, env_spec.num_continuous),
-    )
+    return make_agent("nnc", config, (q_network, actor_critic), init, init_noise,
+                      act, update_step, ActionSpec(env_spec.num_discrete, env_spec.num_continuous))
