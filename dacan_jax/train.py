@@ -128,6 +128,11 @@ class MetricsLog:
                 writer.writerows(kept)
             os.replace(tmp, path)  # atomic: a crash here leaves the old file whole
         new = not path.exists()
+        # The episodes logged so far (a resumed run's last-100 means go on from them).
+        self.episodes: list[dict] = []
+        if not new:
+            with open(path, newline="") as f:
+                self.episodes = [row for row in csv.DictReader(f) if row["kind"] == "episode"]
         self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=CSV_FIELDS)
         if new:
@@ -319,7 +324,8 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     episode_return, episode_length = [0.0] * n, [0] * n
     # Engine i's transitions go to its own buffer when there are several.
     add_transition = [buffer.add] if n == 1 else [functools.partial(buffer.add, i) for i in range(n)]
-    recent_returns, recent_kills = collections.deque(maxlen=100), collections.deque(maxlen=100)
+    recent_returns = collections.deque((float(r["return"]) for r in log.episodes), maxlen=100)
+    recent_kills = collections.deque((float(r["kills"]) for r in log.episodes), maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
     interrupted = False
     try:

@@ -149,6 +149,8 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
     episodes = [r for r in rows if r["kind"] == "episode"]
     assert [int(r["episode"]) for r in episodes] == list(range(1, len(episodes) + 1))
     assert len(episodes) >= len(episodes_before)
+    # The last-100 means go on over the episodes logged before the stop, not only the resumed ones.
+    assert f"mean return of the last {min(100, len(episodes))} episodes" in result.stdout
     assert max(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == stopped_at + 150
 
 
