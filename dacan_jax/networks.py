@@ -3,7 +3,8 @@
 - ``BaseNetwork``: conv 32 8x8/4, conv 64 4x4/2, conv 32 3x3/1, dense 1568, all ReLU, Xavier init.
 - ``Critic``: base network, then the "actor to critic" layer (1568, ReLU) over the base features
   concatenated with the n continuous actions, then one linear Q output per discrete action:
-  ``Q(s, a_c^1..n)[a_d]``.
+  ``Q(s, a_c^1..n)[a_d]``. The layer's state half is exposed (``project``) so that the losses that
+  score several action sets in one state compute it once.
 - ``DiscreteActor``: logits over the k discrete actions; the policy is their softmax.
 - ``ContinuousActor``: one tanh output in [-1, 1]; n of them are stacked and vmapped.
 
@@ -39,22 +40,52 @@ class BaseNetwork(nn.Module):
         return nn.relu(nn.Dense(self.features, kernel_init=xavier)(x))
 
 
+class ActorToCritic(nn.Module):
+    """The paper's "actor to critic" layer, relu([features, actions] W + b), with W kept as its two row
+    blocks W_f (features) and W_a (actions): relu(features W_f + b + actions W_a), the same numbers as one
+    dense layer over the concatenation. The state's half ``project`` (1568 x 1568 of the layer's work) is
+    computed once per state and reused for every set of actions the losses score there."""
+
+    width: int
+    num_features: int
+    num_actions: int
+
+    def setup(self):
+        # Each block initialised as its rows of one Xavier-uniform (features + actions, width) matrix.
+        full = (self.num_features + self.num_actions, self.width)
+        self.kernel_features = self.param("kernel_features", lambda key: xavier(key, full)[: self.num_features])
+        self.kernel_actions = self.param("kernel_actions", lambda key: xavier(key, full)[self.num_features :])
+        self.bias = self.param("bias", nn.initializers.zeros_init(), (self.width,))
+
+    def project(self, features: jax.Array) -> jax.Array:
+        return features @ self.kernel_features + self.bias
+
+    def __call__(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
+        return nn.relu(projected + actions @ self.kernel_actions)
+
+
 class Critic(nn.Module):
     num_discrete: int
+    num_actions: int  # the continuous actions it scores
     torso_features: int = 1568
     actor_to_critic: int = 1568
 
     def setup(self):
         self.torso = BaseNetwork(self.torso_features)
-        self.actor_to_critic_layer = nn.Dense(self.actor_to_critic, kernel_init=xavier)
+        self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions)
         self.q_layer = nn.Dense(self.num_discrete, kernel_init=xavier)
 
     def features(self, obs: jax.Array) -> jax.Array:
         return self.torso(obs)
 
+    def project(self, features: jax.Array) -> jax.Array:
+        return self.actor_to_critic_layer.project(features)
+
+    def q_from_projection(self, projected: jax.Array, continuous_actions: jax.Array) -> jax.Array:
+        return self.q_layer(self.actor_to_critic_layer(projected, continuous_actions))  # one Q per discrete action
+
     def q_from_features(self, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
-        h = nn.relu(self.actor_to_critic_layer(jnp.concatenate([features, continuous_actions], axis=-1)))
-        return self.q_layer(h)  # identity activation: one Q value per discrete action
+        return self.q_from_projection(self.project(features), continuous_actions)
 
     def __call__(self, obs: jax.Array, continuous_actions: jax.Array) -> jax.Array:
         return self.q_from_features(self.features(obs), continuous_actions)
@@ -101,7 +132,7 @@ class HybridNetworks:
 
     @property
     def critic(self) -> Critic:
-        return Critic(self.num_discrete, self.torso_features, self.actor_to_critic)
+        return Critic(self.num_discrete, self.num_continuous, self.torso_features, self.actor_to_critic)
 
     @property
     def discrete_actor(self) -> DiscreteActor:
@@ -130,6 +161,14 @@ class HybridNetworks:
     def q_values(self, critic_params, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
         """(B, k) Q values from the critic's base features and (B, n) continuous actions."""
         return self.critic.apply(critic_params, features, continuous_actions, method=Critic.q_from_features)
+
+    def project(self, critic_params, features: jax.Array) -> jax.Array:
+        """(B, width): the state's half of the actor-to-critic layer, shared by every ``q_from_projection``."""
+        return self.critic.apply(critic_params, features, method=Critic.project)
+
+    def q_from_projection(self, critic_params, projected: jax.Array, continuous_actions: jax.Array) -> jax.Array:
+        """(B, k) Q values from ``project(features)`` and (B, n) continuous actions."""
+        return self.critic.apply(critic_params, projected, continuous_actions, method=Critic.q_from_projection)
 
     def actor_input(self, features: jax.Array, obs: jax.Array) -> jax.Array:
         """What the actors read: the critic's features (no gradient) when shared, else the frames."""
@@ -172,7 +211,7 @@ class ActorCriticNetworks:
 
     @property
     def critic(self) -> Critic:
-        return Critic(1, self.torso_features, self.actor_to_critic)
+        return Critic(1, self.num_actions, self.torso_features, self.actor_to_critic)
 
     @property
     def actor(self) -> ContinuousActor:
@@ -192,6 +231,13 @@ class ActorCriticNetworks:
     def q_value(self, critic_params, features: jax.Array, actions: jax.Array) -> jax.Array:
         """(B,) Q(s, a) from the critic's features and (B, m) actions."""
         return self.critic.apply(critic_params, features, actions, method=Critic.q_from_features)[..., 0]
+
+    def project(self, critic_params, features: jax.Array) -> jax.Array:
+        return self.critic.apply(critic_params, features, method=Critic.project)
+
+    def q_from_projection(self, critic_params, projected: jax.Array, actions: jax.Array) -> jax.Array:
+        """(B,) Q(s, a) from ``project(features)`` and (B, m) actions."""
+        return self.critic.apply(critic_params, projected, actions, method=Critic.q_from_projection)[..., 0]
 
     def actor_input(self, features: jax.Array, obs: jax.Array) -> jax.Array:
         return jax.lax.stop_gradient(features) if self.shared_torso else obs

@@ -139,7 +139,8 @@ def test_update_step_keeps_shapes_and_dtypes_and_jit_equals_no_jit(name):
     expected, expected_metrics = agent.pure_update_step(state, batch)
     new_state, metrics = agent.update_step(agent.init(jax.random.key(0)), batch)
     chex.assert_trees_all_equal_shapes_and_dtypes(new_state, agent.init(jax.random.key(0)))
-    chex.assert_trees_all_close(new_state.params, expected.params, rtol=1e-5, atol=1e-6)
+    # Adam's first step is lr * g / (|g| + eps): where g is near eps, float rounding moves it by ~1e-6.
+    chex.assert_trees_all_close(new_state.params, expected.params, rtol=1e-5, atol=1e-5)
     assert int(new_state.step) == 1
     assert all(np.isfinite(float(v)) for v in metrics.values())
     # The online networks moved.

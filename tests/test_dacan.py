@@ -172,3 +172,87 @@ def test_paper_config_is_section_10():
     assert paper.critic_learning_rate == paper.actor_learning_rate == 1e-7
     assert paper.tau == 0.001 and paper.gamma == 0.99 and paper.noise.kind == "simplex"
     assert paper.torso_features == paper.actor_to_critic == 1568
+
+
+@pytest.mark.parametrize("max_grad_norm", [None, 10.0, 1e-3])
+def test_one_pass_adam_equals_optax_chain_and_apply_updates(max_grad_norm):
+    """Adam.step == optax's chain(clip_by_global_norm, adam).update + apply_updates, step after step
+    (1e-3 clips every step, 10 none of them, None has no clipping stage)."""
+    import optax
+
+    from dacan_jax.agents.base import Adam
+
+    rng = np.random.default_rng(0)
+    params = {"w": jnp.asarray(rng.normal(size=(5, 7)), jnp.float32), "b": jnp.zeros(7), "s": jnp.ones(())}
+    adam = Adam(1e-2, max_grad_norm)
+    state, reference_state, reference = adam.init(params), adam.reference.init(params), params
+    for step in range(5):
+        grads = jax.tree.map(lambda p: jnp.asarray(rng.normal(size=p.shape), jnp.float32) * (step + 1), params)
+        params, state = jax.jit(adam.step)(grads, state, params)
+        updates, reference_state = adam.reference.update(grads, reference_state, reference)
+        reference = optax.apply_updates(reference, updates)
+        chex.assert_trees_all_close(params, reference, rtol=1e-5, atol=1e-7)
+        chex.assert_trees_all_close(state, reference_state, rtol=1e-5, atol=1e-7)
+    assert jax.tree.structure(state) == jax.tree.structure(reference_state)
+
+
+@pytest.mark.parametrize("num_continuous", [1, 2])
+def test_update_step_equals_the_straightforward_version(num_continuous):
+    """DACAN's update (the actor-to-critic layer's state half computed once per state, one-pass Adam)
+    gives the numbers of the straightforward one: a dense layer over [features, actions] for every Q
+    and optax's chain + apply_updates + incremental_update, over three updates."""
+    import dataclasses
+
+    import optax
+
+    from dacan_jax.agents import dacan
+    from dacan_jax.agents.base import polyak
+    from dacan_jax.networks import HybridNetworks
+
+    @dataclasses.dataclass(frozen=True)
+    class Concatenating(HybridNetworks):
+        def q_values(self, critic_params, features, actions):
+            p = critic_params["params"]
+            layer = p["actor_to_critic_layer"]
+            kernel = jnp.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+            h = jax.nn.relu(jnp.concatenate([features, actions], axis=-1) @ kernel + layer["bias"])
+            return h @ p["q_layer"]["kernel"] + p["q_layer"]["bias"]
+
+        def project(self, critic_params, features):
+            return features
+
+        def q_from_projection(self, critic_params, features, actions):
+            return self.q_values(critic_params, features, actions)
+
+    spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
+    config = DacanConfig(tau=0.05, max_grad_norm=1.0, **SMALL)
+    agent = make("dacan", spec, config)
+    networks = agent.networks
+    straight = Concatenating(networks.num_discrete, networks.num_continuous, networks.shared_torso,
+                             networks.torso_features, networks.actor_to_critic)
+    loss_fn = dacan.make_loss_fn(straight, config)
+    optimizers = [optax.chain(optax.clip_by_global_norm(1.0), optax.adam(config.critic_learning_rate)),
+                  *[optax.chain(optax.clip_by_global_norm(1.0), optax.adam(config.actor_learning_rate))] * 2]
+
+    @jax.jit
+    def straightforward_update(state, batch):
+        online, target = state.params
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
+        new_params, new_opt_states = [], []
+        for opt, g, os, p in zip(optimizers, grads, state.opt_states, online):
+            updates, os = opt.update(g, os, p)
+            new_params.append(optax.apply_updates(p, updates))
+            new_opt_states.append(os)
+        online = type(online)(*new_params)
+        target = polyak(online, target, config.tau)
+        return state._replace(params=(online, target), opt_states=type(state.opt_states)(*new_opt_states)), metrics
+
+    state = reference = agent.init(jax.random.key(0))
+    for seed in range(3):
+        batch = make_batch(3, num_continuous, seed=seed)
+        state, metrics = jax.jit(agent.pure_update_step)(state, batch)
+        reference, reference_metrics = straightforward_update(reference, batch)
+        for name in reference_metrics:
+            np.testing.assert_allclose(metrics[name], reference_metrics[name], rtol=1e-4, atol=1e-6, err_msg=name)
+        chex.assert_trees_all_close(tuple(state.params), tuple(reference.params), rtol=1e-4, atol=1e-6)
+        chex.assert_trees_all_close(state.opt_states, reference.opt_states, rtol=1e-4, atol=1e-6)

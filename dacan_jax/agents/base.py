@@ -66,12 +66,59 @@ def polyak(online: T, target: T, tau: float) -> T:
     return optax.incremental_update(online, target, step_size=tau)
 
 
-def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> optax.GradientTransformation:
+@dataclasses.dataclass(frozen=True)
+class Adam:
+    """Adam (section 10; Kingma and Ba 2015, with optax's b1, b2, eps) after optional global-norm clipping.
+
+    ``init`` is optax's ``chain(clip_by_global_norm, adam)`` init, so the state and the checkpoints are
+    optax's. ``step`` returns what that chain's ``update`` followed by ``optax.apply_updates`` returns
+    (equal within float rounding, tested), written as one function per parameter array: XLA then emits
+    one elementwise loop per array where the chain gives it one per stage (clip, mu, nu, update, apply),
+    and the optimizer is memory-bound on CPU (README, Performance).
+    """
+
+    learning_rate: float
+    max_grad_norm: float | None = None
+    b1: float = 0.9
+    b2: float = 0.999
+    eps: float = 1e-8
+
+    @property
+    def reference(self) -> optax.GradientTransformation:
+        adam = optax.adam(self.learning_rate, self.b1, self.b2, self.eps)
+        return adam if self.max_grad_norm is None else optax.chain(optax.clip_by_global_norm(self.max_grad_norm), adam)
+
+    def init(self, params) -> optax.OptState:
+        return self.reference.init(params)
+
+    def step(self, grads, state: optax.OptState, params):
+        """(new params, new state) from the gradients."""
+        clipped = self.max_grad_norm is not None
+        adam_chain = state[1] if clipped else state  # (ScaleByAdamState, EmptyState of the learning rate)
+        moments = adam_chain[0]
+        scale = 1.0
+        if clipped:  # g <- g * min(1, max_norm / ||g||)
+            norm = optax.tree.norm(grads)
+            scale = jnp.where(norm < self.max_grad_norm, 1.0, self.max_grad_norm / norm)
+        count = optax.safe_increment(moments.count)
+        correction1 = 1 - self.b1 ** count.astype(jnp.float32)
+        correction2 = 1 - self.b2 ** count.astype(jnp.float32)
+
+        def one_array(g, m, v, p):
+            g = g * scale
+            m = self.b1 * m + (1 - self.b1) * g
+            v = self.b2 * v + (1 - self.b2) * jnp.square(g)
+            return m, v, p - self.learning_rate * (m / correction1) / (jnp.sqrt(v / correction2) + self.eps)
+
+        out = jax.tree.map(one_array, grads, moments.mu, moments.nu, params)
+        mu, nu, params = jax.tree.transpose(jax.tree.structure(grads), jax.tree.structure((0, 0, 0)), out)
+        adam_chain = (moments._replace(count=count, mu=mu, nu=nu), *adam_chain[1:])
+        return params, ((state[0], adam_chain) if clipped else adam_chain)
+
+
+def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> Adam:
     """Adam (section 10), with optional global-norm gradient clipping."""
-    adam = optax.adam(learning_rate)
-    if max_grad_norm is None:
-        return adam
-    return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam)
+    return Adam(learning_rate, max_grad_norm)
 
 
 def validate_common(config) -> None:

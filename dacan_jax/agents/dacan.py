@@ -171,7 +171,9 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         next_actions = networks.continuous_actions(target.continuous_actors, actor_input_next)
         q_next = networks.q_values(target.critic, features_next, next_actions)
         td_target = jax.lax.stop_gradient(critic_td_target(batch.reward, batch.terminated, q_next, config.gamma))
-        q = networks.q_values(online.critic, features, batch.action_continuous)  # (B, k)
+        # The actor-to-critic layer's state half, shared by Q at the taken actions and at the actors' ones.
+        projected = networks.project(online.critic, features)
+        q = networks.q_from_projection(online.critic, projected, batch.action_continuous)  # (B, k)
         loss_critic = critic_loss(q, batch.action_discrete, td_target)
 
         # Continuous actors: actor j with its online output, the others from their targets; the
@@ -179,8 +181,8 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         online_actions = networks.continuous_actions(online.continuous_actors, actor_input)
         target_actions = networks.continuous_actions(target.continuous_actors, actor_input)
         mixed = mixed_continuous_actions(online_actions, target_actions)
-        frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
-        q_mixed = jax.vmap(lambda actions: networks.q_values(frozen_critic, frozen_features, actions))(mixed)
+        frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
+        q_mixed = jax.vmap(lambda actions: networks.q_from_projection(frozen_critic, frozen_projected, actions))(mixed)
         loss_continuous = continuous_actor_loss(q_mixed)
 
         # Discrete actor: -log pi(a_i|s_i) A(s_i, a_i), A from the critic at the taken continuous actions.
@@ -239,18 +241,12 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
     def update_step(state: DacanState, batch: Batch) -> tuple[DacanState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        critic_updates, critic_os = critic_opt.update(grads.critic, state.opt_states.critic, online.critic)
-        discrete_updates, discrete_os = discrete_opt.update(
-            grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor
-        )
-        continuous_updates, continuous_os = continuous_opt.update(
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
+        discrete, discrete_os = discrete_opt.step(grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor)
+        continuous, continuous_os = continuous_opt.step(
             grads.continuous_actors, state.opt_states.continuous_actors, online.continuous_actors
         )
-        online = HybridParams(
-            optax.apply_updates(online.critic, critic_updates),
-            optax.apply_updates(online.discrete_actor, discrete_updates),
-            optax.apply_updates(online.continuous_actors, continuous_updates),
-        )
+        online = HybridParams(critic, discrete, continuous)
         target = polyak(online, target, config.tau)  # all three target networks at once
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)

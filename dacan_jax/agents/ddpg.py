@@ -104,11 +104,12 @@ def actor_critic_losses(networks: ActorCriticNetworks, online: ActorCriticParams
     td_target = jax.lax.stop_gradient(
         ddpg_td_target(batch.reward, batch.terminated, networks.q_value(target.critic, features_next, next_actions), gamma)
     )
-    q = networks.q_value(online.critic, features, actions)
+    projected = networks.project(online.critic, features)  # shared by Q at the stored and the policy actions
+    q = networks.q_from_projection(online.critic, projected, actions)
     loss_critic = squared_td_loss(q, td_target)
     policy_actions = networks.actions(online.actors, networks.actor_input(features, batch.obs))
-    frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
-    loss_actor = deterministic_policy_loss(networks.q_value(frozen_critic, frozen_features, policy_actions))
+    frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
+    loss_actor = deterministic_policy_loss(networks.q_from_projection(frozen_critic, frozen_projected, policy_actions))
     metrics = {"critic_loss": loss_critic, "continuous_actor_loss": loss_actor, "q_mean": jnp.mean(q),
                "td_target_mean": jnp.mean(td_target)}
     return loss_critic + loss_actor, metrics
@@ -166,10 +167,9 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
         # One optimizer per network (vmapped), so gradient clipping is per network too.
-        critic_updates, critic_os = jax.vmap(critic_opt.update)(grads.critic, state.opt_states.critic, online.critic)
-        actor_updates, actor_os = jax.vmap(actor_opt.update)(grads.actors, state.opt_states.actors, online.actors)
-        online = ActorCriticParams(optax.apply_updates(online.critic, critic_updates),
-                                   optax.apply_updates(online.actors, actor_updates))
+        critic, critic_os = jax.vmap(critic_opt.step)(grads.critic, state.opt_states.critic, online.critic)
+        actors, actor_os = jax.vmap(actor_opt.step)(grads.actors, state.opt_states.actors, online.actors)
+        online = ActorCriticParams(critic, actors)
         target = polyak(online, target, config.tau)
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)

@@ -122,8 +122,7 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
     def update_step(state: DdqnState, batch: Batch) -> tuple[DdqnState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        updates, opt_state = optimizer.update(grads, state.opt_state, online)
-        online = optax.apply_updates(online, updates)
+        online, opt_state = optimizer.step(grads, state.opt_state, online)
         step = state.step + 1
         target = optax.periodic_update(online, target, step, config.target_update_period)  # hard copy every N
         metrics["grad_norm_critic"] = optax.tree.norm(grads)

@@ -259,12 +259,10 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         online, target_critic = state.params
         key, k_loss = jax.random.split(state.key)
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target_critic, batch, k_loss)
-        critic_updates, critic_os = critic_opt.update(grads.critic, state.opt_states.critic, online.critic)
-        policy_updates, policy_os = policy_opt.update(grads.policy, state.opt_states.policy, online.policy)
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
+        policy, policy_os = policy_opt.step(grads.policy, state.opt_states.policy, online.policy)
         alpha_updates, alpha_os = alpha_opt.update(grads.log_alpha, state.opt_states.log_alpha, online.log_alpha)
-        online = HybridSacParams(optax.apply_updates(online.critic, critic_updates),
-                                 optax.apply_updates(online.policy, policy_updates),
-                                 optax.apply_updates(online.log_alpha, alpha_updates))
+        online = HybridSacParams(critic, policy, optax.apply_updates(online.log_alpha, alpha_updates))
         target_critic = polyak(online.critic, target_critic, config.tau)
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         new_state = HybridSacState(OnlineAndTarget(online, target_critic),

@@ -64,14 +64,15 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
         next_actions = networks.actions(target.actors, networks.actor_input(features_next, batch.next_obs))
         q_next = networks.q_value(target.critic, features_next, next_actions)
         td_target = jax.lax.stop_gradient(ddpg_td_target(batch.reward, batch.terminated, q_next, config.gamma))
-        q = networks.q_value(online.critic, features, batch.action_continuous)
+        projected = networks.project(online.critic, features)  # shared by Q at the stored and the mixed actions
+        q = networks.q_from_projection(online.critic, projected, batch.action_continuous)
         loss_critic = squared_td_loss(q, td_target)
 
         # Row j: actor j's online action, every other action as stored in the buffer.
         policy_actions = networks.actions(online.actors, networks.actor_input(features, batch.obs))
         mixed = mixed_continuous_actions(policy_actions, batch.action_continuous)  # (m, B, m)
-        frozen_critic, frozen_features = jax.lax.stop_gradient((online.critic, features))
-        q_mixed = jax.vmap(lambda actions: networks.q_value(frozen_critic, frozen_features, actions))(mixed)
+        frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
+        q_mixed = jax.vmap(lambda actions: networks.q_from_projection(frozen_critic, frozen_projected, actions))(mixed)
         loss_actors = maddpg_actor_loss(q_mixed)
         metrics = {"critic_loss": loss_critic, "continuous_actor_loss": loss_actors / m, "q_mean": jnp.mean(q),
                    "td_target_mean": jnp.mean(td_target)}
@@ -89,11 +90,10 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
     def update_step(state: MaddpgState, batch: Batch) -> tuple[MaddpgState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        critic_updates, critic_os = critic_opt.update(grads.critic, state.opt_states.critic, online.critic)
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
         # One optimizer per actor (vmapped), so each actor's gradient is clipped on its own.
-        actor_updates, actor_os = jax.vmap(actor_opt.update)(grads.actors, state.opt_states.actors, online.actors)
-        online = ActorCriticParams(optax.apply_updates(online.critic, critic_updates),
-                                   optax.apply_updates(online.actors, actor_updates))
+        actors, actor_os = jax.vmap(actor_opt.step)(grads.actors, state.opt_states.actors, online.actors)
+        online = ActorCriticParams(critic, actors)
         target = polyak(online, target, config.tau)
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)

@@ -120,15 +120,11 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
     def update_step(state: NncState, batch: Batch) -> tuple[NncState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        q_updates, q_os = q_opt.update(grads.q, state.opt_states.q, online.q)
+        q, q_os = q_opt.step(grads.q, state.opt_states.q, online.q)
         ac_os = state.opt_states.actor_critic
-        critic_updates, critic_os = critic_opt.update(grads.actor_critic.critic, ac_os.critic, online.actor_critic.critic)
-        actor_updates, actor_os = actor_opt.update(grads.actor_critic.actors, ac_os.actors, online.actor_critic.actors)
-        online = NncParams(
-            optax.apply_updates(online.q, q_updates),
-            ActorCriticParams(optax.apply_updates(online.actor_critic.critic, critic_updates),
-                              optax.apply_updates(online.actor_critic.actors, actor_updates)),
-        )
+        critic, critic_os = critic_opt.step(grads.actor_critic.critic, ac_os.critic, online.actor_critic.critic)
+        actors, actor_os = actor_opt.step(grads.actor_critic.actors, ac_os.actors, online.actor_critic.actors)
+        online = NncParams(q, ActorCriticParams(critic, actors))
         step = state.step + 1
         target = NncParams(optax.periodic_update(online.q, target.q, step, config.target_update_period),
                            polyak(online.actor_critic, target.actor_critic, config.tau))
