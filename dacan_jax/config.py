@@ -122,6 +122,8 @@ def to_agent_config(agent):
     config_cls = REGISTRY[agent.name][1]
     values = {}
     for f in dataclasses.fields(config_cls):
+        if f.name not in agent:
+            continue  # a run saved before this field existed: the library default
         value = getattr(agent, f.name)
         if f.name == "noise":
             value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConf)})

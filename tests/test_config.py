@@ -31,3 +31,15 @@ def test_agent_yaml_equals_the_library_default_or_paper_config(choice):
 def test_experiments_carry_the_papers_discretised_turns(experiment, turns):
     env = config_lib.to_env_config(compose(f"experiment={experiment}").env, seed=0)
     assert len(env.resolved_discretised_turns()) == turns and env.turn_combine == "union"
+
+
+def test_a_run_saved_before_a_field_existed_gets_the_library_default():
+    """evaluate/load_run read a run's saved config.yaml; a field added since then takes its default."""
+    from omegaconf import OmegaConf
+
+    from dacan_jax.agents import DacanConfig
+
+    saved = OmegaConf.to_container(compose("agent=dacan", "agent.tau=0.01").agent)
+    del saved["discrete_actor_loss"]
+    config = config_lib.to_agent_config(OmegaConf.create(saved))
+    assert config.tau == 0.01 and config.discrete_actor_loss == DacanConfig().discrete_actor_loss
