@@ -118,21 +118,21 @@ class MetricsLog:
         from tensorboardX import SummaryWriter
 
         path = run_dir / "metrics.csv"
-        if resume_step is not None and path.exists():
+        new = not path.exists()
+        rows = []
+        if not new:
             with open(path, newline="") as f:
-                kept = [row for row in csv.DictReader(f) if int(row["step"]) <= resume_step]
+                rows = list(csv.DictReader(f))
+        if resume_step is not None and not new:
+            rows = [row for row in rows if int(row["step"]) <= resume_step]
             tmp = path.with_suffix(".csv.tmp")
             with open(tmp, "w", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
                 writer.writeheader()
-                writer.writerows(kept)
+                writer.writerows(rows)
             os.replace(tmp, path)  # atomic: a crash here leaves the old file whole
-        new = not path.exists()
-        # The episodes logged so far (a resumed run's last-100 means go on from them).
-        self.episodes: list[dict] = []
-        if not new:
-            with open(path, newline="") as f:
-                self.episodes = [row for row in csv.DictReader(f) if row["kind"] == "episode"]
+        # The last 100 episodes logged so far: a resumed run's last-100 means go on from them.
+        self.last_episodes = [row for row in rows if row["kind"] == "episode"][-100:]
         self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=CSV_FIELDS)
         if new:
@@ -324,8 +324,8 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     episode_return, episode_length = [0.0] * n, [0] * n
     # Engine i's transitions go to its own buffer when there are several.
     add_transition = [buffer.add] if n == 1 else [functools.partial(buffer.add, i) for i in range(n)]
-    recent_returns = collections.deque((float(r["return"]) for r in log.episodes), maxlen=100)
-    recent_kills = collections.deque((float(r["kills"]) for r in log.episodes), maxlen=100)
+    recent_returns = collections.deque((float(r["return"]) for r in log.last_episodes), maxlen=100)
+    recent_kills = collections.deque((float(r["kills"]) for r in log.last_episodes), maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
     interrupted = False
     try:
