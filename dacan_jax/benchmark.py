@@ -67,13 +67,13 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
         state = agent.init(jax.random.key(0))
         batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
         start = time.perf_counter()
-        compiled = jax.jit(agent.pure_update_step).lower(state, batch).compile()
+        compiled = agent.update_step.lower(state, batch).compile()  # the jitted, donating update, compiled once
         compile_s = time.perf_counter() - start
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-        state, _ = agent.update_step(state, batch)  # warm the donated, jitted path
+        state, _ = compiled(state, batch)
         jax.block_until_ready(state)
-        prepared.append({"name": name, "variant": variant, "agent": agent, "state": state, "batch": batch,
+        prepared.append({"name": name, "variant": variant, "update": compiled, "state": state, "batch": batch,
                          "flops": float(cost.get("flops", float("nan"))), "compile_s": compile_s, "times": []})
     size = 2048
     a, b = (jax.random.normal(jax.random.key(i), (size, size), jax.numpy.float32) for i in (0, 1))
@@ -91,7 +91,7 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
             state = p["state"]
             start = time.perf_counter()
             for _ in range(iters):
-                state, metrics = p["agent"].update_step(state, p["batch"])
+                state, metrics = p["update"](state, p["batch"])
             jax.block_until_ready((state, metrics))
             p["times"].append((time.perf_counter() - start) / iters)
             p["state"] = state
@@ -160,20 +160,14 @@ def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_fr
     return float(np.median(rates[1:] if len(rates) > 2 else rates))
 
 
-def bench_env(steps: int, scenario: str = "defend_the_center") -> dict:
+def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) -> dict:
+    """Agent steps per second of ``HybridDoomEnv`` and of a bare ``DoomGame.make_action`` loop on the
+    same engine, settings and buttons (only make_action and the screen read), in ``rounds`` alternating
+    chunks of ``steps / rounds`` each; the ratio is the median of the per-round ratios."""
     env = HybridDoomEnv(DoomEnvConfig(scenario=scenario, seed=0))
     rng = np.random.default_rng(0)
-    actions = [(int(rng.integers(env.num_discrete)), rng.uniform(-1, 1, 1).astype(np.float32)) for _ in range(steps)]
-
-    env.reset(seed=0)
-    start = time.perf_counter()
-    for action in actions:
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-    wrapped = steps / (time.perf_counter() - start)
-
-    # The same engine, the same settings and buttons: only make_action and the screen read.
+    chunk = max(steps // rounds, 1)
+    actions = [(int(rng.integers(env.num_discrete)), rng.uniform(-1, 1, 1).astype(np.float32)) for _ in range(chunk)]
     game, table, scale = env.game, env._discrete_table, env._continuous_scale
     frame_skip = env.config.frame_skip
     button_lists = []
@@ -181,17 +175,29 @@ def bench_env(steps: int, scenario: str = "defend_the_center") -> dict:
         buttons = table[discrete].copy()
         buttons[env._first_continuous :] = continuous * scale
         button_lists.append(buttons.tolist())
-    game.new_episode()
-    start = time.perf_counter()
-    for buttons in button_lists:
-        game.make_action(buttons, frame_skip)
-        if game.is_episode_finished():
-            game.new_episode()
-        else:
-            game.get_state().screen_buffer
-    bare = steps / (time.perf_counter() - start)
+
+    wrapped, bare = [], []
+    for _ in range(rounds):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        wrapped.append(chunk / (time.perf_counter() - start))
+
+        game.new_episode()
+        start = time.perf_counter()
+        for buttons in button_lists:
+            game.make_action(buttons, frame_skip)
+            if game.is_episode_finished():
+                game.new_episode()
+            else:
+                game.get_state().screen_buffer
+        bare.append(chunk / (time.perf_counter() - start))
     env.close()
-    return {"scenario": scenario, "env_steps_per_s": wrapped, "bare_steps_per_s": bare, "overhead_ratio": bare / wrapped}
+    return {"scenario": scenario, "env_steps_per_s": float(np.median(wrapped)), "bare_steps_per_s": float(np.median(bare)),
+            "overhead_ratio": float(np.median(np.asarray(bare) / np.asarray(wrapped)))}
 
 
 def bench_replay_memory(capacity: int = 100_000) -> dict:
