@@ -136,6 +136,12 @@ def validate_common(config) -> None:
         raise ValueError(f"max_grad_norm={config.max_grad_norm!r}; it must be > 0 or None")
 
 
+def entropy(logits: jax.Array) -> jax.Array:
+    """(B,) entropy of softmax(logits)."""
+    log_probs = jax.nn.log_softmax(logits)
+    return -jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1)
+
+
 def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Array, explore) -> tuple[jax.Array, object]:
     """a_c = mu_c(s) + N while exploring (mu_c(s) when not), clipped to [-1, 1]; the noise's next state."""
     perturbation, noise_state = noise.sample(noise_state, key)

@@ -27,7 +27,8 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, entropy, explore_continuous, make_agent, make_optimizer, polyak,
+    validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
@@ -140,12 +141,6 @@ def expected_discrete_actor_loss(logits: jax.Array, advantage: jax.Array) -> jax
     gradient over a_d ~ mu_d, computed exactly (a departure from the paper, ``discrete_actor_loss``)."""
     chex.assert_equal_shape([logits, advantage])
     return jnp.mean(-jnp.sum(jax.nn.softmax(logits) * jax.lax.stop_gradient(advantage), axis=-1))
-
-
-def entropy(logits: jax.Array) -> jax.Array:
-    """(B,) entropy of softmax(logits)."""
-    log_probs = jax.nn.log_softmax(logits)
-    return -jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1)
 
 
 # -- the agent --------------------------------------------------------------------------------------

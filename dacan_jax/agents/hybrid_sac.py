@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, entropy, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import BaseNetwork, xavier
@@ -245,7 +245,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         loss_continuous = continuous_policy_loss(log_prob_c, q_min, probs, alpha[1])
 
         # Temperatures toward their target entropies.
-        entropy_d = jnp.mean(-jnp.sum(probs * jax.nn.log_softmax(logits), axis=-1))
+        entropy_d = jnp.mean(entropy(logits))
         entropy_c = jnp.mean(-log_prob_c)
         loss_alpha = (temperature_loss(online.log_alpha[0], entropy_d, target_entropy_d)
                       + temperature_loss(online.log_alpha[1], entropy_c, target_entropy_c))
