@@ -25,6 +25,7 @@ import jax
 import numpy as np
 
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
 from dacan_jax.loop import act_and_store, collect_and_learn
 from dacan_jax.replay import Batch, ReplayBuffer
@@ -32,15 +33,18 @@ from dacan_jax.replay import Batch, ReplayBuffer
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
 BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))
-AGENTS = (
-    ("dacan", "shared torso", DacanConfig()),
-    ("dacan", "separate torsos", DacanConfig(shared_torso=False)),
-    ("ddqn", "", DdqnConfig()),
-    ("ddpg", "3 pairs, unrolled", DdpgConfig()),
-    ("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap")),
-    ("maddpg", "3 actors", MaddpgConfig()),
-    ("nnc", "", NncConfig()),
-    ("hybrid_sac", "twin critics", HybridSacConfig()),
+AGENTS = (  # (agent, variant, config, compiled with XLA's default options instead of agents.base.jit's)
+    ("dacan", "shared torso", DacanConfig(), False),
+    ("dacan", "separate torsos", DacanConfig(shared_torso=False), False),
+    ("ddqn", "", DdqnConfig(), False),
+    ("ddpg", "3 pairs, unrolled", DdpgConfig(), False),
+    ("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap"), False),
+    ("maddpg", "3 actors", MaddpgConfig(), False),
+    ("nnc", "", NncConfig(), False),
+    ("hybrid_sac", "twin critics", HybridSacConfig(), False),
+    # The references for agents.base.XLA_CPU_OPTIONS: the same updates under XLA's defaults.
+    ("dacan", "shared torso, XLA defaults", DacanConfig(), True),
+    ("ddqn", "XLA defaults", DdqnConfig(), True),
 )
 
 
@@ -56,30 +60,38 @@ def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: 
     )
 
 
-def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) -> list[dict]:
-    """ms per ``update_step`` of each agent at batch 32, 80x80x4, with XLA's FLOP count and compile
-    time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the same round. The agents
-    take turns, ``iters`` calls each per round, and each reports its median round: on a shared, noisy
-    machine ratios measured side by side hold better than one long run each. Returns (rows, peak)."""
+def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) -> tuple[list[dict], float, float]:
+    """ms per ``update_step`` of each agent at batch 32, 80x80x4, with XLA's FLOP and byte counts and
+    compile time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the same round. The
+    agents take turns, ``iters`` calls each per round, and each reports its median round: on a shared,
+    noisy machine ratios measured side by side hold better than one long run each. Also the memory
+    bandwidth of a large elementwise op, the ceiling of the bytes XLA counts per second.
+    Returns (rows, peak GFLOP/s, bandwidth GB/s)."""
     prepared = []
-    for name, variant, config in agents:
+    for name, variant, config, xla_defaults in agents:
         agent = make(name, BENCH_SPEC, config)
         state = agent.init(jax.random.key(0))
         batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
+        update = jax.jit(agent.pure_update_step, donate_argnums=0) if xla_defaults else agent.update_step
         start = time.perf_counter()
-        compiled = agent.update_step.lower(state, batch).compile()  # the jitted, donating update, compiled once
+        compiled = update.lower(state, batch).compile()  # the jitted, donating update, compiled once
         compile_s = time.perf_counter() - start
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         state, _ = compiled(state, batch)
         jax.block_until_ready(state)
         prepared.append({"name": name, "variant": variant, "update": compiled, "state": state, "batch": batch,
-                         "flops": float(cost.get("flops", float("nan"))), "compile_s": compile_s, "times": []})
+                         "flops": float(cost.get("flops", float("nan"))),
+                         "bytes": float(cost.get("bytes accessed", float("nan"))), "compile_s": compile_s, "times": []})
     size = 2048
     a, b = (jax.random.normal(jax.random.key(i), (size, size), jax.numpy.float32) for i in (0, 1))
-    matmul = jax.jit(lambda a, b: a @ b)
+    matmul = jit(lambda a, b: a @ b)  # under the agents' compiler options
     jax.block_until_ready(matmul(a, b))
-    peaks = []  # the matmul ceiling, measured in every round next to the updates it is compared with
+    length = 2**25  # 128 MiB per array, far beyond the caches
+    x, y = jax.numpy.ones(length), jax.numpy.ones(length)
+    triad = jit(lambda x, y: x + 0.5 * y)  # reads two arrays, writes one
+    jax.block_until_ready(triad(x, y))
+    peaks, bandwidths = [], []  # the ceilings, measured in every round next to the updates they bound
     for _ in range(rounds):
         best = float("inf")
         for _ in range(3):
@@ -87,6 +99,12 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
             jax.block_until_ready(matmul(a, b))
             best = min(best, time.perf_counter() - start)
         peaks.append(2 * size**3 / best / 1e9)
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            jax.block_until_ready(triad(x, y))
+            best = min(best, time.perf_counter() - start)
+        bandwidths.append(3 * 4 * length / best / 1e9)
         for p in prepared:
             state = p["state"]
             start = time.perf_counter()
@@ -95,14 +113,16 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
             jax.block_until_ready((state, metrics))
             p["times"].append((time.perf_counter() - start) / iters)
             p["state"] = state
+    peak, bandwidth = float(np.median(peaks)), float(np.median(bandwidths))
     rows = []
     for p in prepared:
         seconds = float(np.median(p["times"]))
         fractions = [p["flops"] / 1e9 / t / peak for t, peak in zip(p["times"], peaks)]
         rows.append({"agent": p["name"], "variant": p["variant"], "ms_per_update": 1e3 * seconds,
                      "gflop_per_update": p["flops"] / 1e9, "achieved_gflops": p["flops"] / 1e9 / seconds,
-                     "fraction_of_peak": float(np.median(fractions)), "compile_s": p["compile_s"]})
-    return rows, float(np.median(peaks))
+                     "fraction_of_peak": float(np.median(fractions)), "gbytes_per_update": p["bytes"] / 1e9,
+                     "achieved_gbytes_per_s": p["bytes"] / 1e9 / seconds, "compile_s": p["compile_s"]})
+    return rows, peak, bandwidth
 
 
 def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_center") -> dict:
@@ -229,28 +249,45 @@ def main(argv: list[str] | None = None) -> int:
     trainer_steps = args.trainer_steps or trainer_steps
     num_envs = [int(n) for n in args.num_envs.split(",")]
 
+    # One compilation cache for this process's trainer runs: each builds a new agent, whose functions
+    # XLA would otherwise compile again (the steps/s exclude the first logging interval either way).
+    if not jax.config.jax_compilation_cache_dir:
+        import atexit
+        import shutil
+        import tempfile
+
+        cache = tempfile.mkdtemp(prefix="dacan_jax_benchmark_xla_cache_")
+        atexit.register(shutil.rmtree, cache, ignore_errors=True)
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
     results = {"device": str(jax.devices()[0])}
-    results["update_step"], peak = bench_update_steps(AGENTS, rounds, iters)
+    results["update_step"], peak, bandwidth = bench_update_steps(AGENTS, rounds, iters)
     results["matmul_peak"] = {"size": 2048, "gflops": peak}
+    results["memory_bandwidth"] = {"array_mib": 128, "gbytes_per_s": bandwidth}
     results["env"] = bench_env(env_steps)
     results["training"] = bench_parts(parts_steps)
-    results["training"]["trainer_steps_per_s"] = bench_trainer(trainer_steps)
+    results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
+    results["training"]["trainer_steps_per_s"] = results["num_envs"].get("1") or bench_trainer(trainer_steps)
     results["training"]["trainer_overlap_steps_per_s"] = bench_trainer(trainer_steps, overlap=True)
     results["training"]["trainer_vs_parts"] = (results["training"]["trainer_steps_per_s"]
                                                / results["training"]["sum_of_parts_steps_per_s"])
-    results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["replay"] = bench_replay_memory()
 
-    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2, median of the rounds)")
-    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':44s} {'ms':>7s} {'GFLOP':>7s} {'GFLOP/s':>8s} "
-          f"{'of peak':>7s} {'compile s':>9s}")
+    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2), memory bandwidth "
+          f"{bandwidth:.1f} GB/s (x + 0.5 y over 128 MiB arrays); medians of the rounds")
+    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':40s} {'ms':>7s} {'GFLOP':>6s} {'GFLOP/s':>7s} "
+          f"{'of peak':>7s} {'GB':>6s} {'GB/s':>5s} {'compile s':>9s}")
     for row in results["update_step"]:
-        print(f"{(row['agent'] + ' ' + row['variant']).strip():44s} {row['ms_per_update']:7.2f} "
-              f"{row['gflop_per_update']:7.3f} {row['achieved_gflops']:8.1f} {row['fraction_of_peak']:7.1%} "
-              f"{row['compile_s']:9.2f}")
-    dacan = next(r for r in results["update_step"] if r["agent"] == "dacan")
-    ddqn = next(r for r in results["update_step"] if r["agent"] == "ddqn")
-    print(f"dacan (shared torso) / ddqn update_step: {dacan['ms_per_update'] / ddqn['ms_per_update']:.2f}x")
+        print(f"{(row['agent'] + ' ' + row['variant']).strip():40s} {row['ms_per_update']:7.2f} "
+              f"{row['gflop_per_update']:6.3f} {row['achieved_gflops']:7.1f} {row['fraction_of_peak']:7.1%} "
+              f"{row['gbytes_per_update']:6.3f} {row['achieved_gbytes_per_s']:5.1f} {row['compile_s']:9.2f}")
+    rows = {(r["agent"], r["variant"]): r for r in results["update_step"]}
+    dacan, ddqn = rows["dacan", "shared torso"], rows["ddqn", ""]
+    print(f"dacan (shared torso) / ddqn update_step: {dacan['ms_per_update'] / ddqn['ms_per_update']:.2f}x; "
+          f"agents.base.XLA_CPU_OPTIONS / XLA defaults: dacan "
+          f"{dacan['ms_per_update'] / rows['dacan', 'shared torso, XLA defaults']['ms_per_update']:.2f}x, ddqn "
+          f"{ddqn['ms_per_update'] / rows['ddqn', 'XLA defaults']['ms_per_update']:.2f}x")
     env = results["env"]
     print(f"env {env['scenario']}: {env['env_steps_per_s']:.0f} steps/s, bare make_action loop "
           f"{env['bare_steps_per_s']:.0f} steps/s, overhead ratio {env['overhead_ratio']:.2f}")

@@ -272,6 +272,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     agent steps (transitions, summed over engines); update every ``train_freq`` of them."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from dacan_jax.agents.base import jit
     from dacan_jax.loop import Learner, update_due
 
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
@@ -291,13 +292,13 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     learner = Learner(agent, state, overlap=cfg.train.overlap)
     n = len(envs)
 
-    @jax.jit
+    @jit
     def act(state, obs, noise_state, step):
         """One act for all engines: the agent's act vmapped over observations, noise states and keys.
         The keys derive from the step counter (so a resumed run draws the same streams), in here
         because PRNG ops run eagerly outside jit cost about a millisecond each on the host."""
         keys = jax.random.split(jax.random.fold_in(act_key, step), n)
-        return jax.vmap(agent.act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
+        return jax.vmap(agent.pure_act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
 
     def wall() -> float:
         return wall_offset + time.perf_counter() - start

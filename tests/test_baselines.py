@@ -139,8 +139,17 @@ def test_update_step_keeps_shapes_and_dtypes_and_jit_equals_no_jit(name):
     expected, expected_metrics = agent.pure_update_step(state, batch)
     new_state, metrics = agent.update_step(agent.init(jax.random.key(0)), batch)
     chex.assert_trees_all_equal_shapes_and_dtypes(new_state, agent.init(jax.random.key(0)))
-    # Adam's first step is lr * g / (|g| + eps): where g is near eps, float rounding moves it by ~1e-6.
-    chex.assert_trees_all_close(new_state.params, expected.params, rtol=1e-5, atol=1e-5)
+    # Adam's first step is lr * g / (|g| + eps), a sign wherever |g| >> eps and anything in [-lr, lr]
+    # where |g| is near eps: float rounding (the jitted update, under agents.base.XLA_CPU_OPTIONS, does
+    # not run the eager version's convolution algorithms) moves those steps by up to lr. So the check is
+    # on what Adam saw, its moments ((1 - b1) g and (1 - b2) g^2) and the metrics, and on the params at a
+    # tolerance of a tenth of a step.
+    optimizer_states = [getattr(s, "opt_states", getattr(s, "opt_state", None)) for s in (new_state, expected)]
+    chex.assert_trees_all_close(*optimizer_states, rtol=1e-4, atol=1e-8)
+    np.testing.assert_allclose([float(metrics[k]) for k in sorted(metrics)],
+                               [float(expected_metrics[k]) for k in sorted(metrics)], rtol=1e-4, atol=1e-6)
+    lr = min(v for k, v in vars(agent.config).items() if k.endswith("learning_rate"))
+    chex.assert_trees_all_close(new_state.params, expected.params, rtol=1e-5, atol=lr / 10)
     assert int(new_state.step) == 1
     assert all(np.isfinite(float(v)) for v in metrics.values())
     # The online networks moved.

@@ -24,13 +24,15 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
     data = json.loads(out.read_text())
     assert {r["agent"] for r in data["update_step"]} == {"dacan", "ddqn", "ddpg", "maddpg", "nnc", "hybrid_sac"}
     for row in data["update_step"]:
-        assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak", "compile_s"}
+        assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak",
+                            "gbytes_per_update", "achieved_gbytes_per_s", "compile_s"}
+    assert {r["variant"] for r in data["update_step"]} >= {"shared torso", "shared torso, XLA defaults", "XLA defaults"}
     assert set(data["training"]) >= {"act_env_store_ms", "sample_update_ms", "sum_of_parts_steps_per_s",
                                      "trainer_steps_per_s", "trainer_overlap_steps_per_s", "trainer_vs_parts"}
     assert set(data["num_envs"]) == {"2"}
     assert set(data["env"]) >= {"env_steps_per_s", "bare_steps_per_s", "overhead_ratio"}
     assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
-    assert data["matmul_peak"]["gflops"] > 0
+    assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     numbers = dict(positive_numbers(data))
     assert len(numbers) > 40 and all(v > 0 for v in numbers.values()), {k: v for k, v in numbers.items() if v <= 0}
-    assert "of peak" in result.stdout and "trainer steps/s by env.num_envs" in result.stdout
+    assert "of peak" in result.stdout and "XLA_CPU_OPTIONS / XLA defaults" in result.stdout and "trainer steps/s by env.num_envs" in result.stdout

@@ -196,11 +196,26 @@ def test_one_pass_adam_equals_optax_chain_and_apply_updates(max_grad_norm):
     assert jax.tree.structure(state) == jax.tree.structure(reference_state)
 
 
+def test_compiler_options_apply_on_cpu_and_fall_back_when_xla_rejects_them(monkeypatch):
+    from dacan_jax.agents import base
+
+    assert base.compiler_options() == base.XLA_CPU_OPTIONS  # the suite runs on the CPU
+    monkeypatch.setattr(base, "XLA_CPU_OPTIONS", {"xla_cpu_experimental_ynn_fusion_type": "NOT_A_FUSION_TYPE"})
+    base.compiler_options.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="NOT_A_FUSION_TYPE"):
+            assert base.compiler_options() is None
+        assert float(base.jit(lambda x: x * 2)(3.0)) == 6.0  # XLA's defaults
+    finally:
+        base.compiler_options.cache_clear()
+
+
 @pytest.mark.parametrize("num_continuous", [1, 2])
 def test_update_step_equals_the_straightforward_version(num_continuous):
-    """DACAN's update (the actor-to-critic layer's state half computed once per state, one-pass Adam)
-    gives the numbers of the straightforward one: a dense layer over [features, actions] for every Q
-    and optax's chain + apply_updates + incremental_update, over three updates."""
+    """DACAN's update (the actor-to-critic layer's state half computed once per state, one-pass Adam,
+    compiled with the agents' XLA options) gives the numbers of the straightforward one: a dense layer
+    over [features, actions] for every Q and optax's chain + apply_updates + incremental_update, under
+    XLA's default options, over three updates."""
     import dataclasses
 
     import optax
@@ -247,10 +262,11 @@ def test_update_step_equals_the_straightforward_version(num_continuous):
         target = polyak(online, target, config.tau)
         return state._replace(params=(online, target), opt_states=type(state.opt_states)(*new_opt_states)), metrics
 
-    state = reference = agent.init(jax.random.key(0))
+    state = agent.init(jax.random.key(0))
+    reference = jax.tree.map(jnp.copy, state)  # agent.update_step donates state
     for seed in range(3):
         batch = make_batch(3, num_continuous, seed=seed)
-        state, metrics = jax.jit(agent.pure_update_step)(state, batch)
+        state, metrics = agent.update_step(state, batch)  # under agents.base.XLA_CPU_OPTIONS; the reference: XLA's defaults
         reference, reference_metrics = straightforward_update(reference, batch)
         for name in reference_metrics:
             np.testing.assert_allclose(metrics[name], reference_metrics[name], rtol=1e-4, atol=1e-6, err_msg=name)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+import warnings
 from typing import Any, Callable, Generic, NamedTuple, TypeVar
 
 import jax
@@ -42,7 +44,9 @@ class Agent(NamedTuple):
     - ``act(state, obs, noise_state, key, explore) -> (Action, noise_state)``, jitted; ``obs`` is one
       unbatched observation; ``explore=False`` is the greedy policy.
     - ``update_step(state, batch) -> (state, metrics)``, jitted, with the state donated.
-    - ``pure_update_step``: the same function before ``jax.jit``, for tests and composition.
+    - ``pure_act`` and ``pure_update_step``: the same functions before ``jax.jit``, for tests and for
+      composing inside a jit of your own (``act`` and ``update_step`` carry XLA compiler options on
+      the CPU, see :func:`jit`, and JAX accepts those on a top-level jit only).
     - ``action_spec``: the shape of the agent's own action (what the replay buffer stores), and
       ``to_env_action(discrete, continuous) -> (a_d, a_c)`` maps it, on the host, to the hybrid
       environment's action: the identity for DACAN, a table of discretised turns for DDQN, the
@@ -56,6 +60,7 @@ class Agent(NamedTuple):
     init_noise: Callable[[jax.Array], Any]
     act: Callable[..., tuple[Action, Any]]
     update_step: Callable[[Any, Any], tuple[Any, dict]]
+    pure_act: Callable[..., tuple[Action, Any]]
     pure_update_step: Callable[[Any, Any], tuple[Any, dict]]
     action_spec: ActionSpec
     to_env_action: Callable[[int, np.ndarray], tuple[int, np.ndarray]] = identity_env_action
@@ -148,9 +153,39 @@ def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Arra
     return jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0), noise_state
 
 
+# XLA:CPU gives dots, convolutions, reductions and elementwise ops to YNNPACK by default. On these
+# networks at batch 32 its convolutions run at 0.4-0.6x the speed of XLA's own (Eigen) ones and its
+# elementwise fusions are slower than XLA's loops, while its dots and reductions are the faster ones;
+# so the agents' functions give YNNPACK the dots and the reductions only (measured: README, Performance).
+XLA_CPU_OPTIONS = {
+    "xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT,LIBRARY_FUSION_TYPE_REDUCE",
+}
+
+
+@functools.cache
+def compiler_options() -> dict | None:
+    """``XLA_CPU_OPTIONS`` where the default backend is the CPU and this XLA accepts them, else None
+    (XLA's defaults). Checked once per process by compiling a one-line function."""
+    if jax.default_backend() != "cpu":
+        return None
+    try:
+        jax.jit(lambda x: x + 1).lower(1.0).compile(compiler_options=XLA_CPU_OPTIONS)
+    except Exception as error:  # an XLA without these options: keep its defaults
+        warnings.warn(f"XLA rejected {XLA_CPU_OPTIONS}; using its defaults ({str(error).splitlines()[0]})")
+        return None
+    return XLA_CPU_OPTIONS
+
+
+def jit(fn: Callable, **kwargs) -> Callable:
+    """``jax.jit`` with :func:`compiler_options`; every jitted function of the hot path goes through it.
+    JAX takes compiler options on a top-level jit only: compose the pure functions inside it."""
+    return jax.jit(fn, compiler_options=compiler_options(), **kwargs)
+
+
 def make_agent(name: str, config: Any, networks: Any, init, init_noise, act, update_step, action_spec: ActionSpec,
                to_env_action=identity_env_action) -> Agent:
-    """The :class:`Agent` of pure ``act`` and ``update_step``: both jitted, the training state donated."""
-    return Agent(name=name, config=config, networks=networks, init=init, init_noise=init_noise, act=jax.jit(act),
-                 update_step=jax.jit(update_step, donate_argnums=0), pure_update_step=update_step,
+    """The :class:`Agent` of pure ``act`` and ``update_step``: both jitted (:func:`jit`), the training
+    state donated."""
+    return Agent(name=name, config=config, networks=networks, init=init, init_noise=init_noise, act=jit(act),
+                 update_step=jit(update_step, donate_argnums=0), pure_act=act, pure_update_step=update_step,
                  action_spec=action_spec, to_env_action=to_env_action)
