@@ -49,13 +49,21 @@ class ActorToCritic(nn.Module):
     width: int
     num_features: int
     num_actions: int
+    # Several critics' layers side by side (Hybrid SAC's twins): ``copies`` blocks of ``width`` units,
+    # each initialised as a layer of its own; one matmul computes them all.
+    copies: int = 1
 
     def setup(self):
         # Each block initialised as its rows of one Xavier-uniform (features + actions, width) matrix.
         full = (self.num_features + self.num_actions, self.width)
-        self.kernel_features = self.param("kernel_features", lambda key: xavier(key, full)[: self.num_features])
-        self.kernel_actions = self.param("kernel_actions", lambda key: xavier(key, full)[self.num_features :])
-        self.bias = self.param("bias", nn.initializers.zeros_init(), (self.width,))
+
+        def init(key):
+            keys = [key] if self.copies == 1 else jax.random.split(key, self.copies)
+            return jnp.concatenate([xavier(k, full) for k in keys], axis=1)
+
+        self.kernel_features = self.param("kernel_features", lambda key: init(key)[: self.num_features])
+        self.kernel_actions = self.param("kernel_actions", lambda key: init(key)[self.num_features :])
+        self.bias = self.param("bias", nn.initializers.zeros_init(), (self.copies * self.width,))
 
     def project(self, features: jax.Array) -> jax.Array:
         return features @ self.kernel_features + self.bias

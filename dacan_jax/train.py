@@ -205,14 +205,22 @@ class Checkpointer:
     def restore(self, state_template, buffer=None, step: int | None = None):
         """Restore checkpoint ``step`` (default: the newest) into the structure of ``state_template``;
         fill ``buffer`` from it when one is given and the checkpoint holds one. Returns (state, meta)."""
+        from dacan_jax import migrate
+
         step = self.manager.latest_step() if step is None else step
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state_template._replace(key=jax.random.key_data(state_template.key)))
-        items = {"state": ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
+        template = state_template._replace(key=jax.random.key_data(state_template.key))
+        items = {"state": ocp.args.StandardRestore(jax.tree.map(ocp.utils.to_shape_dtype_struct, template)),
+                 "meta": ocp.args.JsonRestore()}
         has_buffer = buffer is not None and (Path(self.manager.directory) / str(step) / "buffer").exists()
         if has_buffer:
             items["buffer"] = ocp.args.StandardRestore()
-        restored = self.manager.restore(step, args=ocp.args.Composite(**items))
-        state = restored["state"]
+        try:
+            restored = self.manager.restore(step, args=ocp.args.Composite(**items))
+            state = restored["state"]
+        except Exception:  # an earlier layout of the parameters (dacan_jax.migrate), or another agent's run
+            items["state"] = ocp.args.StandardRestore()
+            restored = self.manager.restore(step, args=ocp.args.Composite(**items))
+            state = migrate.to_template(restored["state"], template)
         state = state._replace(key=jax.random.wrap_key_data(state.key))
         meta = restored["meta"]
         if has_buffer:

@@ -94,3 +94,52 @@ def test_an_unfinished_write_leaves_the_previous_checkpoint_restorable(tmp_path)
     restored, meta = Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).restore(agent.init(jax.random.key(1)))
     assert meta["env_step"] == 100
     chex.assert_trees_all_equal(as_data(restored), as_data(state))
+
+
+def _map_dicts(tree, fn):
+    """``tree`` with ``fn`` applied to every dict in it (innermost last), NamedTuples and tuples kept."""
+    if isinstance(tree, dict):
+        return {k: _map_dicts(v, fn) for k, v in fn(dict(tree)).items()}
+    if hasattr(tree, "_fields"):
+        return type(tree)(*(_map_dicts(v, fn) for v in tree))
+    if isinstance(tree, tuple):
+        return tuple(_map_dicts(v, fn) for v in tree)
+    return tree
+
+
+def _old_layout(node):
+    """The parameter layouts before the speed changes (dacan_jax.migrate's docstring), from today's."""
+    layer = node.get("actor_to_critic_layer")
+    if isinstance(layer, dict) and "kernel_features" in layer:
+        kernel = np.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+        node.pop("actor_to_critic_layer")
+        if "q_kernel" in node:  # Hybrid SAC: two vmapped heads
+            width = node["q_kernel"].shape[1]
+            node["heads"] = {"Dense_0": {"kernel": np.stack([kernel[:, :width], kernel[:, width:]]),
+                                         "bias": np.asarray(layer["bias"]).reshape(2, width)},
+                             "Dense_1": {"kernel": node.pop("q_kernel"), "bias": node.pop("q_bias")}}
+        else:
+            node["actor_to_critic_layer"] = {"kernel": kernel, "bias": layer["bias"]}
+    return node
+
+
+def test_checkpoints_of_the_earlier_parameter_layouts_restore_into_todays(tmp_path):
+    import pytest
+
+    from dacan_jax.agents import HybridSacConfig
+
+    spec = EnvSpec((*FRAME, STACK), 3, N)
+    small = dict(torso_features=32, actor_to_critic=16)
+    for name, config in (("dacan", DacanConfig(**small)), ("hybrid_sac", HybridSacConfig(**small))):
+        agent = make(name, spec, config)
+        state = trained_state(agent, filled_buffer(seed=0))
+        old = _map_dicts(state, _old_layout)
+        assert jax.tree.structure(old) != jax.tree.structure(state)
+        directory = tmp_path / name / "checkpoints"
+        Checkpointer(directory, keep=1, save_buffer=False).save(300, old, None, {"env_step": 300})
+        restored, _ = Checkpointer(directory, keep=1, save_buffer=False).restore(agent.init(jax.random.key(99)))
+        chex.assert_trees_all_equal(as_data(restored), as_data(state))  # params, targets and Adam moments
+
+    # Another agent's checkpoint (DACAN's, into Hybrid SAC): an error that names the first leaf that differs.
+    with pytest.raises(ValueError, match=r"^params/online/critic/params/actor_to_critic_layer/bias has shape \(16,\) in the checkpoint"):
+        Checkpointer(tmp_path / "dacan" / "checkpoints", keep=1, save_buffer=False).restore(agent.init(jax.random.key(0)))

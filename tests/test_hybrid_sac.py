@@ -46,6 +46,32 @@ def test_twin_critic_loss_sums_both_critics_at_the_taken_action():
     chex.assert_trees_all_close(loss, ((5 - 4) ** 2 + (0 - 1) ** 2) / 2 + ((7 - 4) ** 2 + (1 - 1) ** 2) / 2)
 
 
+def test_twin_heads_side_by_side_equal_two_separate_heads():
+    """TwinCritic stores both heads' actor-to-critic layers as one (features + n, 2 x width) matrix;
+    head j is relu([f, a] W_j + b_j) @ Q_j + q_j with W_j, b_j its block of columns."""
+    from dacan_jax.agents.hybrid_sac import TwinCritic
+
+    critic = TwinCritic(num_discrete=3, num_actions=2, torso_features=16, actor_to_critic=8)
+    obs = jax.random.randint(jax.random.key(0), (4, *OBS_SHAPE), 0, 256).astype(jnp.uint8)
+    actions = jax.random.uniform(jax.random.key(1), (4, 2), minval=-1, maxval=1)
+    params = critic.init(jax.random.key(2), obs, actions)
+    params = jax.tree.map(lambda x: x + 0.01 * jax.random.normal(jax.random.key(3), x.shape), params)  # nonzero biases
+    q = critic.apply(params, obs, actions)
+    assert q.shape == (2, 4, 3)
+    p = params["params"]
+    layer = p["actor_to_critic_layer"]
+    features = critic.apply(params, obs, method=TwinCritic.features)
+    inputs = jnp.concatenate([features, actions], axis=-1)
+    kernel = jnp.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+    for j in range(2):
+        block = slice(8 * j, 8 * (j + 1))
+        hidden = jax.nn.relu(inputs @ kernel[:, block] + layer["bias"][block])
+        chex.assert_trees_all_close(q[j], hidden @ p["q_kernel"][j] + p["q_bias"][j], rtol=1e-5, atol=1e-6)
+    # Each head is initialised as a layer of its own: its blocks differ.
+    initial = critic.init(jax.random.key(2), obs, actions)["params"]["actor_to_critic_layer"]["kernel_features"]
+    assert not np.allclose(initial[:, :8], initial[:, 8:])
+
+
 def test_policy_losses_by_hand():
     logits = jnp.log(jnp.array([[0.5, 0.5]]))
     q_min = jnp.array([[1.0, 3.0]])

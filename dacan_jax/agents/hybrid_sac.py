@@ -36,7 +36,7 @@ from dacan_jax.agents.base import (
     Action, ActionSpec, Agent, OnlineAndTarget, entropy, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
-from dacan_jax.networks import BaseNetwork, xavier
+from dacan_jax.networks import ActorToCritic, BaseNetwork, xavier
 from dacan_jax.replay import Batch
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -74,38 +74,37 @@ class HybridSacConfig:
 # -- networks -----------------------------------------------------------------------------------------
 
 
-class QHead(nn.Module):
-    """DACAN's critic head: the "actor to critic" layer over [features, a_c], then one Q per discrete action."""
-
-    num_discrete: int
-    hidden: int
-
-    @nn.compact
-    def __call__(self, features: jax.Array, actions: jax.Array) -> jax.Array:
-        h = nn.relu(nn.Dense(self.hidden, kernel_init=xavier)(jnp.concatenate([features, actions], axis=-1)))
-        return nn.Dense(self.num_discrete, kernel_init=xavier)(h)
-
-
 class TwinCritic(nn.Module):
-    """One base network, two Q heads (params stacked on a leading axis of 2): (2, B, k)."""
+    """One base network and two Q heads, each DACAN's critic head (the "actor to critic" layer over
+    [features, a_c], then one Q per discrete action): (2, B, k). The two heads' actor-to-critic layers
+    are stored side by side, one (features + n, 2 x width) matrix, so one matmul computes both and the
+    state's half (``project``) is shared by every set of actions scored in a state."""
 
     num_discrete: int
+    num_actions: int
     torso_features: int = 1568
     actor_to_critic: int = 1568
 
     def setup(self):
         self.torso = BaseNetwork(self.torso_features)
-        self.heads = nn.vmap(QHead, variable_axes={"params": 0}, split_rngs={"params": True}, in_axes=None,
-                             out_axes=0, axis_size=2)(self.num_discrete, self.actor_to_critic)
+        self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions, copies=2)
+        self.q_kernel = self.param(
+            "q_kernel", lambda key: jnp.stack([xavier(k, (self.actor_to_critic, self.num_discrete)) for k in jax.random.split(key)]))
+        self.q_bias = self.param("q_bias", nn.initializers.zeros_init(), (2, self.num_discrete))
 
     def features(self, obs: jax.Array) -> jax.Array:
         return self.torso(obs)
 
-    def q_from_features(self, features: jax.Array, actions: jax.Array) -> jax.Array:
-        return self.heads(features, actions)
+    def project(self, features: jax.Array) -> jax.Array:
+        return self.actor_to_critic_layer.project(features)
+
+    def q_from_projection(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
+        hidden = self.actor_to_critic_layer(projected, actions)  # (B, 2 x width): head j's units in block j
+        hidden = hidden.reshape(*hidden.shape[:-1], 2, self.actor_to_critic)
+        return jnp.einsum("...jh,jhk->j...k", hidden, self.q_kernel) + self.q_bias[:, None, :]
 
     def __call__(self, obs: jax.Array, actions: jax.Array) -> jax.Array:
-        return self.q_from_features(self.features(obs), actions)
+        return self.q_from_projection(self.project(self.features(obs)), actions)
 
 
 class HybridPolicy(nn.Module):
@@ -194,7 +193,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
     k, n = env_spec.num_discrete, env_spec.num_continuous
     if n < 1:
         raise ValueError(f"Hybrid SAC needs at least one continuous action; env_spec has num_continuous={n}")
-    critic = TwinCritic(k, config.torso_features, config.actor_to_critic)
+    critic = TwinCritic(k, n, config.torso_features, config.actor_to_critic)
     policy = HybridPolicy(k, n)
     critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
     policy_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
@@ -205,8 +204,12 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
     def features(critic_params, obs):
         return critic.apply(critic_params, obs, method=TwinCritic.features)
 
-    def q_twin(critic_params, feats, actions):
-        return critic.apply(critic_params, feats, actions, method=TwinCritic.q_from_features)
+    def project(critic_params, feats):
+        return critic.apply(critic_params, feats, method=TwinCritic.project)
+
+    def q_twin(critic_params, projected, actions):
+        """(2, B, k) from ``project(features)`` and (B, n) actions."""
+        return critic.apply(critic_params, projected, actions, method=TwinCritic.q_from_projection)
 
     def init(key: jax.Array) -> HybridSacState:
         k_critic, k_policy, k_state = jax.random.split(key, 3)
@@ -229,17 +232,19 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         # Soft target from the current policy at s_{i+1} and the target critics.
         logits_next, mean_next, log_std_next = policy.apply(online.policy, feats_next_online)
         a_next, log_prob_c_next = squashed_gaussian_sample(k_next, mean_next, log_std_next)
-        q_next_min = jnp.min(q_twin(target_critic, feats_next_target, a_next), axis=0)
+        q_next_min = jnp.min(q_twin(target_critic, project(target_critic, feats_next_target), a_next), axis=0)
         td_target = jax.lax.stop_gradient(soft_target(
             batch.reward, batch.terminated, jax.nn.softmax(logits_next), jax.nn.log_softmax(logits_next), q_next_min,
             log_prob_c_next, alpha[0], alpha[1], config.gamma))
-        loss_critic = twin_critic_loss(q_twin(online.critic, feats, batch.action_continuous), batch.action_discrete, td_target)
+        projected = project(online.critic, feats)  # shared by Q at the stored actions and at the policy's
+        loss_critic = twin_critic_loss(q_twin(online.critic, projected, batch.action_continuous), batch.action_discrete,
+                                       td_target)
 
         # Policies at s_i, through the critics held fixed.
-        frozen_critic, frozen_feats = jax.lax.stop_gradient((online.critic, feats))
+        frozen_critic, frozen_feats, frozen_projected = jax.lax.stop_gradient((online.critic, feats, projected))
         logits, mean, log_std = policy.apply(online.policy, frozen_feats)
         a_c, log_prob_c = squashed_gaussian_sample(k_now, mean, log_std)
-        q_min = jnp.min(q_twin(frozen_critic, frozen_feats, a_c), axis=0)
+        q_min = jnp.min(q_twin(frozen_critic, frozen_projected, a_c), axis=0)
         probs = jax.nn.softmax(logits)
         loss_discrete = discrete_policy_loss(logits, q_min, alpha[0])
         loss_continuous = continuous_policy_loss(log_prob_c, q_min, probs, alpha[1])
