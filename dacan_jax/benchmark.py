@@ -20,6 +20,7 @@ import contextlib
 import io
 import json
 import time
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -33,18 +34,28 @@ from dacan_jax.replay import Batch, ReplayBuffer
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
 BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))
-AGENTS = (  # (agent, variant, config, compiled with XLA's default options instead of agents.base.jit's)
-    ("dacan", "shared torso", DacanConfig(), False),
-    ("dacan", "separate torsos", DacanConfig(shared_torso=False), False),
-    ("ddqn", "", DdqnConfig(), False),
-    ("ddpg", "3 pairs, unrolled", DdpgConfig(), False),
-    ("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap"), False),
-    ("maddpg", "3 actors", MaddpgConfig(), False),
-    ("nnc", "", NncConfig(), False),
-    ("hybrid_sac", "twin critics", HybridSacConfig(), False),
+class Case(NamedTuple):
+    agent: str
+    variant: str
+    config: Any
+    xla_defaults: bool = False  # compiled with XLA's default options instead of agents.base.jit's
+    batch_size: int = 32
+
+
+AGENTS = (
+    Case("dacan", "shared torso", DacanConfig()),
+    Case("dacan", "separate torsos", DacanConfig(shared_torso=False)),
+    Case("ddqn", "", DdqnConfig()),
+    Case("ddpg", "3 pairs, unrolled", DdpgConfig()),
+    Case("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap")),
+    Case("maddpg", "3 actors", MaddpgConfig()),
+    Case("nnc", "", NncConfig()),
+    Case("hybrid_sac", "twin critics", HybridSacConfig()),
     # The references for agents.base.XLA_CPU_OPTIONS: the same updates under XLA's defaults.
-    ("dacan", "shared torso, XLA defaults", DacanConfig(), True),
-    ("ddqn", "XLA defaults", DdqnConfig(), True),
+    Case("dacan", "shared torso, XLA defaults", DacanConfig(), xla_defaults=True),
+    Case("ddqn", "XLA defaults", DdqnConfig(), xla_defaults=True),
+    # The paper's batch is 32; four times the FLOPs move about the same parameter bytes.
+    Case("dacan", "shared torso, batch 128", DacanConfig(), batch_size=128),
 )
 
 
@@ -60,15 +71,15 @@ def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: 
     )
 
 
-def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) -> tuple[list[dict], float, float]:
-    """ms per ``update_step`` of each agent at batch 32, 80x80x4, with XLA's FLOP and byte counts and
+def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dict]:
+    """ms per ``update_step`` of each :class:`Case` (batch 32 unless it says), 80x80x4, with XLA's FLOP and byte counts and
     compile time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the same round. The
     agents take turns, ``iters`` calls each per round, and each reports its median round: on a shared,
-    noisy machine ratios measured side by side hold better than one long run each. Also the memory
-    bandwidth of a large elementwise op, the ceiling of the bytes XLA counts per second.
-    Returns (rows, peak GFLOP/s, bandwidth GB/s)."""
+    noisy machine ratios measured side by side hold better than one long run each. The ceilings, in the
+    same rounds: the 2048^2 matmul (the peak), a matmul of the dense layers' own shape (batch 32 times
+    1568 x 1568) and the memory bandwidth of a large elementwise op. Returns (rows, ceilings)."""
     prepared = []
-    for name, variant, config, xla_defaults in agents:
+    for name, variant, config, xla_defaults, batch_size in agents:
         agent = make(name, BENCH_SPEC, config)
         state = agent.init(jax.random.key(0))
         batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
@@ -80,18 +91,22 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         state, _ = compiled(state, batch)
         jax.block_until_ready(state)
-        prepared.append({"name": name, "variant": variant, "update": compiled, "state": state, "batch": batch,
+        prepared.append({"name": name, "variant": variant, "batch_size": batch_size, "update": compiled, "state": state, "batch": batch,
                          "flops": float(cost.get("flops", float("nan"))),
                          "bytes": float(cost.get("bytes accessed", float("nan"))), "compile_s": compile_s, "times": []})
     size = 2048
     a, b = (jax.random.normal(jax.random.key(i), (size, size), jax.numpy.float32) for i in (0, 1))
     matmul = jit(lambda a, b: a @ b)  # under the agents' compiler options
     jax.block_until_ready(matmul(a, b))
+    # The dense layers' own shape in the update: batch 32 times a 1568 x 1568 kernel.
+    skinny_a, skinny_b = jax.random.normal(jax.random.key(2), (32, 1568)), jax.random.normal(jax.random.key(3), (1568, 1568))
+    jax.block_until_ready(matmul(skinny_a, skinny_b))
     length = 2**25  # 128 MiB per array, far beyond the caches
     x, y = jax.numpy.ones(length), jax.numpy.ones(length)
-    triad = jit(lambda x, y: x + 0.5 * y)  # reads two arrays, writes one
-    jax.block_until_ready(triad(x, y))
-    peaks, bandwidths = [], []  # the ceilings, measured in every round next to the updates they bound
+    # Reads two arrays, writes one; donating x writes into its pages (a fresh output would page-fault).
+    triad = jit(lambda x, y: x + 0.5 * y, donate_argnums=0)
+    x = jax.block_until_ready(triad(x, y))
+    peaks, skinny, bandwidths = [], [], []  # the ceilings, measured in every round next to the updates
     for _ in range(rounds):
         best = float("inf")
         for _ in range(3):
@@ -100,9 +115,15 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
             best = min(best, time.perf_counter() - start)
         peaks.append(2 * size**3 / best / 1e9)
         best = float("inf")
+        for _ in range(10):
+            start = time.perf_counter()
+            jax.block_until_ready(matmul(skinny_a, skinny_b))
+            best = min(best, time.perf_counter() - start)
+        skinny.append(2 * 32 * 1568**2 / best / 1e9)
+        best = float("inf")
         for _ in range(3):
             start = time.perf_counter()
-            jax.block_until_ready(triad(x, y))
+            x = jax.block_until_ready(triad(x, y))
             best = min(best, time.perf_counter() - start)
         bandwidths.append(3 * 4 * length / best / 1e9)
         for p in prepared:
@@ -114,15 +135,17 @@ def bench_update_steps(agents, rounds: int, iters: int, batch_size: int = 32) ->
             p["times"].append((time.perf_counter() - start) / iters)
             p["state"] = state
     peak, bandwidth = float(np.median(peaks)), float(np.median(bandwidths))
+    ceilings = {"matmul_2048_gflops": peak, "matmul_32x1568x1568_gflops": float(np.median(skinny)),
+                "memory_gbytes_per_s": bandwidth}
     rows = []
     for p in prepared:
         seconds = float(np.median(p["times"]))
         fractions = [p["flops"] / 1e9 / t / peak for t, peak in zip(p["times"], peaks)]
-        rows.append({"agent": p["name"], "variant": p["variant"], "ms_per_update": 1e3 * seconds,
+        rows.append({"agent": p["name"], "variant": p["variant"], "batch_size": p["batch_size"], "ms_per_update": 1e3 * seconds,
                      "gflop_per_update": p["flops"] / 1e9, "achieved_gflops": p["flops"] / 1e9 / seconds,
                      "fraction_of_peak": float(np.median(fractions)), "gbytes_per_update": p["bytes"] / 1e9,
                      "achieved_gbytes_per_s": p["bytes"] / 1e9 / seconds, "compile_s": p["compile_s"]})
-    return rows, peak, bandwidth
+    return rows, ceilings
 
 
 def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_center") -> dict:
@@ -262,8 +285,10 @@ def main(argv: list[str] | None = None) -> int:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
     results = {"device": str(jax.devices()[0])}
-    results["update_step"], peak, bandwidth = bench_update_steps(AGENTS, rounds, iters)
+    results["update_step"], ceilings = bench_update_steps(AGENTS, rounds, iters)
+    peak, bandwidth = ceilings["matmul_2048_gflops"], ceilings["memory_gbytes_per_s"]
     results["matmul_peak"] = {"size": 2048, "gflops": peak}
+    results["matmul_update_shape"] = {"shape": "32x1568 @ 1568x1568", "gflops": ceilings["matmul_32x1568x1568_gflops"]}
     results["memory_bandwidth"] = {"array_mib": 128, "gbytes_per_s": bandwidth}
     results["env"] = bench_env(env_steps)
     results["training"] = bench_parts(parts_steps)
@@ -274,9 +299,11 @@ def main(argv: list[str] | None = None) -> int:
                                                / results["training"]["sum_of_parts_steps_per_s"])
     results["replay"] = bench_replay_memory()
 
-    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2), memory bandwidth "
-          f"{bandwidth:.1f} GB/s (x + 0.5 y over 128 MiB arrays); medians of the rounds")
-    print(f"{'update_step (batch 32, 80x80x4, deadly_corridor)':40s} {'ms':>7s} {'GFLOP':>6s} {'GFLOP/s':>7s} "
+    skinny = ceilings["matmul_32x1568x1568_gflops"]
+    print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2); at the update's dense "
+          f"shape (32x1568 @ 1568x1568) {skinny:.0f} GFLOP/s ({skinny / peak:.0%} of peak); memory bandwidth "
+          f"{bandwidth:.1f} GB/s (x + 0.5 y, 128 MiB arrays); medians of the rounds")
+    print(f"{'update_step (batch 32, 80x80x4, corridor)':40s} {'ms':>7s} {'GFLOP':>6s} {'GFLOP/s':>7s} "
           f"{'of peak':>7s} {'GB':>6s} {'GB/s':>5s} {'compile s':>9s}")
     for row in results["update_step"]:
         print(f"{(row['agent'] + ' ' + row['variant']).strip():40s} {row['ms_per_update']:7.2f} "
