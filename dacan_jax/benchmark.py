@@ -34,6 +34,8 @@ from dacan_jax.replay import Batch, ReplayBuffer
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
 BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))
+
+
 class Case(NamedTuple):
     agent: str
     variant: str
@@ -72,9 +74,9 @@ def random_batch(obs_shape: tuple[int, ...], num_discrete: int, num_continuous: 
 
 
 def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dict]:
-    """ms per ``update_step`` of each :class:`Case` (batch 32 unless it says), 80x80x4, with XLA's FLOP and byte counts and
-    compile time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the same round. The
-    agents take turns, ``iters`` calls each per round, and each reports its median round: on a shared,
+    """ms per ``update_step`` of each :class:`Case` (batch 32 unless it says), 80x80x4, with XLA's FLOP
+    and byte counts and compile time, and the median ratio of its GFLOP/s to a 2048^2 f32 matmul's in the
+    same round. The agents take turns, ``iters`` calls each per round, and each reports its median round: on a shared,
     noisy machine ratios measured side by side hold better than one long run each. The ceilings, in the
     same rounds: the 2048^2 matmul (the peak), a matmul of the dense layers' own shape (batch 32 times
     1568 x 1568) and the memory bandwidth of a large elementwise op. Returns (rows, ceilings)."""
@@ -91,17 +93,18 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         state, _ = compiled(state, batch)
         jax.block_until_ready(state)
-        prepared.append({"name": name, "variant": variant, "batch_size": batch_size, "update": compiled, "state": state, "batch": batch,
-                         "flops": float(cost.get("flops", float("nan"))),
+        prepared.append({"name": name, "variant": variant, "batch_size": batch_size, "update": compiled, "state": state,
+                         "batch": batch, "flops": float(cost.get("flops", float("nan"))),
                          "bytes": float(cost.get("bytes accessed", float("nan"))), "compile_s": compile_s, "times": []})
     size = 2048
     a, b = (jax.random.normal(jax.random.key(i), (size, size), jax.numpy.float32) for i in (0, 1))
     matmul = jit(lambda a, b: a @ b)  # under the agents' compiler options
     jax.block_until_ready(matmul(a, b))
     # The dense layers' own shape in the update: batch 32 times a 1568 x 1568 kernel.
-    skinny_a, skinny_b = jax.random.normal(jax.random.key(2), (32, 1568)), jax.random.normal(jax.random.key(3), (1568, 1568))
+    skinny_a = jax.random.normal(jax.random.key(2), (32, 1568))
+    skinny_b = jax.random.normal(jax.random.key(3), (1568, 1568))
     jax.block_until_ready(matmul(skinny_a, skinny_b))
-    length = 2**25  # 128 MiB per array, far beyond the caches
+    length = 2**25  # 128 MiB per array: far beyond a core's 2 MiB L2 (a host's shared L3 may hold them)
     x, y = jax.numpy.ones(length), jax.numpy.ones(length)
     # Reads two arrays, writes one; donating x writes into its pages (a fresh output would page-fault).
     triad = jit(lambda x, y: x + 0.5 * y, donate_argnums=0)
@@ -141,7 +144,8 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
     for p in prepared:
         seconds = float(np.median(p["times"]))
         fractions = [p["flops"] / 1e9 / t / peak for t, peak in zip(p["times"], peaks)]
-        rows.append({"agent": p["name"], "variant": p["variant"], "batch_size": p["batch_size"], "ms_per_update": 1e3 * seconds,
+        rows.append({"agent": p["name"], "variant": p["variant"], "batch_size": p["batch_size"],
+                     "ms_per_update": 1e3 * seconds,
                      "gflop_per_update": p["flops"] / 1e9, "achieved_gflops": p["flops"] / 1e9 / seconds,
                      "fraction_of_peak": float(np.median(fractions)), "gbytes_per_update": p["bytes"] / 1e9,
                      "achieved_gbytes_per_s": p["bytes"] / 1e9 / seconds, "compile_s": p["compile_s"]})
