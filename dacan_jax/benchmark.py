@@ -42,6 +42,7 @@ class Case(NamedTuple):
     config: Any
     xla_defaults: bool = False  # compiled with XLA's default options instead of agents.base.jit's
     batch_size: int = 32
+    quick: bool = True  # measured by --quick too (the slowest reference rows are left to the full run)
 
 
 AGENTS = (
@@ -49,7 +50,7 @@ AGENTS = (
     Case("dacan", "separate torsos", DacanConfig(shared_torso=False)),
     Case("ddqn", "", DdqnConfig()),
     Case("ddpg", "3 pairs, unrolled", DdpgConfig()),
-    Case("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap")),
+    Case("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap"), quick=False),
     Case("maddpg", "3 actors", MaddpgConfig()),
     Case("nnc", "", NncConfig()),
     Case("hybrid_sac", "twin critics", HybridSacConfig()),
@@ -57,7 +58,7 @@ AGENTS = (
     Case("dacan", "shared torso, XLA defaults", DacanConfig(), xla_defaults=True),
     Case("ddqn", "XLA defaults", DdqnConfig(), xla_defaults=True),
     # The paper's batch is 32; four times the FLOPs move about the same parameter bytes.
-    Case("dacan", "shared torso, batch 128", DacanConfig(), batch_size=128),
+    Case("dacan", "shared torso, batch 128", DacanConfig(), batch_size=128, quick=False),
 )
 
 
@@ -81,7 +82,7 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
     same rounds: the 2048^2 matmul (the peak), a matmul of the dense layers' own shape (batch 32 times
     1568 x 1568) and the memory bandwidth of a large elementwise op. Returns (rows, ceilings)."""
     prepared = []
-    for name, variant, config, xla_defaults, batch_size in agents:
+    for name, variant, config, xla_defaults, batch_size, _ in agents:
         agent = make(name, BENCH_SPEC, config)
         state = agent.init(jax.random.key(0))
         batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
@@ -272,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trainer-steps", type=int, default=None, help="agent steps per trainer measurement")
     args = parser.parse_args(argv)
     rounds, iters, env_steps, parts_steps, trainer_steps = (
-        (1, 1, 200, 40, 300) if args.smoke else (4, 2, 1000, 200, 500) if args.quick else (10, 5, 5000, 1000, 3000))
+        (1, 1, 200, 40, 300) if args.smoke else (3, 2, 1000, 200, 400) if args.quick else (10, 5, 5000, 1000, 3000))
     trainer_steps = args.trainer_steps or trainer_steps
     num_envs = [int(n) for n in args.num_envs.split(",")]
 
@@ -289,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
     results = {"device": str(jax.devices()[0])}
-    results["update_step"], ceilings = bench_update_steps(AGENTS, rounds, iters)
+    cases = [case for case in AGENTS if case.quick] if args.quick else AGENTS
+    results["update_step"], ceilings = bench_update_steps(cases, rounds, iters)
     peak, bandwidth = ceilings["matmul_2048_gflops"], ceilings["memory_gbytes_per_s"]
     results["matmul_peak"] = {"size": 2048, "gflops": peak}
     results["matmul_update_shape"] = {"shape": "32x1568 @ 1568x1568", "gflops": ceilings["matmul_32x1568x1568_gflops"]}
