@@ -82,11 +82,11 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
     same rounds: the 2048^2 matmul (the peak), a matmul of the dense layers' own shape (batch 32 times
     1568 x 1568) and the memory bandwidth of a large elementwise op. Returns (rows, ceilings)."""
     prepared = []
-    for name, variant, config, xla_defaults, batch_size, _ in agents:
-        agent = make(name, BENCH_SPEC, config)
+    for case in agents:
+        agent = make(case.agent, BENCH_SPEC, case.config)
         state = agent.init(jax.random.key(0))
-        batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, batch_size))
-        update = jax.jit(agent.pure_update_step, donate_argnums=0) if xla_defaults else agent.update_step
+        batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, case.batch_size))
+        update = jax.jit(agent.pure_update_step, donate_argnums=0) if case.xla_defaults else agent.update_step
         start = time.perf_counter()
         compiled = update.lower(state, batch).compile()  # the jitted, donating update, compiled once
         compile_s = time.perf_counter() - start
@@ -94,7 +94,7 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         state, _ = compiled(state, batch)
         jax.block_until_ready(state)
-        prepared.append({"name": name, "variant": variant, "batch_size": batch_size, "update": compiled, "state": state,
+        prepared.append({"name": case.agent, "variant": case.variant, "batch_size": case.batch_size, "update": compiled, "state": state,
                          "batch": batch, "flops": float(cost.get("flops", float("nan"))),
                          "bytes": float(cost.get("bytes accessed", float("nan"))), "compile_s": compile_s, "times": []})
     size = 2048

@@ -41,19 +41,19 @@ def _rewrite(node: Any, template: Any) -> Any:
         node = dict(node)
         sub = template if isinstance(template, dict) else {}
         layer, new_layer = node.get("actor_to_critic_layer"), sub.get("actor_to_critic_layer")
-        if isinstance(layer, dict) and "kernel" in layer and new_layer is not None:
+
+        def split(kernel, bias):  # one (F + n, W) kernel -> today's row blocks
             rows = np.shape(new_layer["kernel_features"])[0]
-            kernel = np.asarray(layer["kernel"])
-            node["actor_to_critic_layer"] = {"kernel_features": kernel[:rows], "kernel_actions": kernel[rows:],
-                                             "bias": layer["bias"]}
+            return {"kernel_features": kernel[:rows], "kernel_actions": kernel[rows:], "bias": bias}
+
+        if isinstance(layer, dict) and "kernel" in layer and new_layer is not None:
+            node["actor_to_critic_layer"] = split(np.asarray(layer["kernel"]), layer["bias"])
         heads = node.get("heads")
         if isinstance(heads, dict) and "Dense_0" in heads and new_layer is not None and "q_kernel" in sub:
-            rows = np.shape(new_layer["kernel_features"])[0]
             kernel = np.asarray(heads["Dense_0"]["kernel"])  # (2, F + n, W): head j's layer at [j]
             side_by_side = np.concatenate(list(kernel), axis=1)  # (F + n, 2W): head j's columns in block j
             node.pop("heads")
-            node["actor_to_critic_layer"] = {"kernel_features": side_by_side[:rows], "kernel_actions": side_by_side[rows:],
-                                             "bias": np.asarray(heads["Dense_0"]["bias"]).reshape(-1)}
+            node["actor_to_critic_layer"] = split(side_by_side, np.asarray(heads["Dense_0"]["bias"]).reshape(-1))
             node["q_kernel"], node["q_bias"] = heads["Dense_1"]["kernel"], heads["Dense_1"]["bias"]
         return {k: _rewrite(v, sub.get(k)) for k, v in node.items()}
     if isinstance(node, (list, tuple)):
