@@ -8,7 +8,9 @@
 - the environment: agent steps per second of ``HybridDoomEnv`` against a bare
   ``DoomGame.make_action`` loop on the same engine settings (the wrapper's overhead ratio);
 - the trainer: agent steps per second of the real host loop at ``train_freq`` 4 with learning on
-  (with and without overlap, and for several ``env.num_envs``), next to the sum of its parts;
+  (with and without overlap, and for several ``env.num_envs``), next to the sum of its parts, and how
+  long an ``act`` takes while an update runs, on the update's device and on the second device that
+  ``train.overlap`` acts on;
 - the replay buffer: bytes per stored transition and the process RSS with 100,000 transitions;
 - a dense f32 matmul peak, the ceiling each update_step's GFLOP/s is compared with.
 """
@@ -28,7 +30,7 @@ import numpy as np
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
-from dacan_jax.loop import act_and_store, collect_and_learn
+from dacan_jax.loop import act_and_store, acting_device, collect_and_learn, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
 
 
@@ -208,6 +210,50 @@ def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_fr
     return float(np.median(rates[1:] if len(rates) > 2 else rates))
 
 
+def bench_act_during_update(rounds: int) -> dict:
+    """How long DACAN's ``act`` takes to come back while an ``update_step`` runs: alone; queued on the
+    update's device (the CPU client runs one device's programs in order, so it waits for the update);
+    and on the second device ``train.overlap`` acts on (``loop.acting_device``). Medians of ``rounds``."""
+    agent = make("dacan", BENCH_SPEC, DacanConfig())
+    state = agent.init(jax.random.key(0))
+    update_device = next(iter(jax.tree.leaves(state.params.online)[0].devices()))
+    other = acting_device(update_device)
+    if other is None:
+        raise RuntimeError("no second device to act on: call dacan_jax.loop.request_acting_device() before JAX starts")
+    batch = random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, 32)
+    obs = np.zeros(BENCH_SPEC.obs_shape, np.uint8)
+    on = {}
+    for name, device in (("same", update_device), ("acting", other)):
+        online = jax.device_put(jax.tree.map(jax.numpy.copy, state.params.online), device)
+        acting = state._replace(params=state.params._replace(online=online, target=None), opt_states=None)
+        on[name] = jax.device_put((acting, agent.init_noise(jax.random.key(1)), jax.random.key(2)), device)
+
+    def act(name):
+        acting, noise_state, key = on[name]
+        action, _ = agent.act(acting, obs, noise_state, key, True)
+        np.asarray(action.discrete)  # the fetch the host loop waits for
+
+    for name in on:
+        act(name)
+    state, _ = agent.update_step(state, batch)
+    jax.block_until_ready(state)
+    alone, during = [], {"same": [], "acting": []}
+    for _ in range(rounds):
+        start = time.perf_counter()
+        act("acting")
+        alone.append(time.perf_counter() - start)
+        for name in during:
+            state, _ = agent.update_step(state, batch)
+            start = time.perf_counter()
+            act(name)
+            during[name].append(time.perf_counter() - start)
+            jax.block_until_ready(state)
+    return {"act_alone_ms": 1e3 * float(np.median(alone)),
+            "act_during_update_same_device_ms": 1e3 * float(np.median(during["same"])),
+            "act_during_update_acting_device_ms": 1e3 * float(np.median(during["acting"])),
+            "acting_device": str(other)}
+
+
 def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) -> dict:
     """Agent steps per second of ``HybridDoomEnv`` and of a bare ``DoomGame.make_action`` loop on the
     same engine, settings and buttons (only make_action and the screen read), in ``rounds`` alternating
@@ -265,6 +311,7 @@ def bench_replay_memory(capacity: int = 100_000) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    request_acting_device()  # before JAX starts: the overlap measurements act on a second CPU device
     parser = argparse.ArgumentParser(description="Benchmark dacan_jax's hot path; every number from this process")
     parser.add_argument("--quick", action="store_true", help="fewer iterations (about two minutes)")
     parser.add_argument("--smoke", action="store_true", help="one iteration of everything: every field, no usable numbers (tests)")
@@ -301,6 +348,9 @@ def main(argv: list[str] | None = None) -> int:
     results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["training"]["trainer_steps_per_s"] = results["num_envs"].get("1") or bench_trainer(trainer_steps)
     results["training"]["trainer_overlap_steps_per_s"] = bench_trainer(trainer_steps, overlap=True)
+    results["training"]["overlap_vs_no_overlap"] = (results["training"]["trainer_overlap_steps_per_s"]
+                                                    / results["training"]["trainer_steps_per_s"])
+    results["act_during_update"] = bench_act_during_update(3 if args.smoke else 10)
     results["training"]["trainer_vs_parts"] = (results["training"]["trainer_steps_per_s"]
                                                / results["training"]["sum_of_parts_steps_per_s"])
     results["replay"] = bench_replay_memory()
@@ -328,7 +378,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"training (dacan, defend_the_center, train_freq {t['train_freq']}): act+env+store {t['act_env_store_ms']:.2f} ms, "
           f"sample+update {t['sample_update_ms']:.1f} ms -> sum of parts {t['sum_of_parts_steps_per_s']:.1f} steps/s; "
           f"trainer {t['trainer_steps_per_s']:.1f} steps/s ({t['trainer_vs_parts']:.2f}x the parts), "
-          f"with overlap {t['trainer_overlap_steps_per_s']:.1f}")
+          f"with overlap {t['trainer_overlap_steps_per_s']:.1f} ({t['overlap_vs_no_overlap']:.2f}x)")
+    a = results["act_during_update"]
+    print(f"act alone {a['act_alone_ms']:.2f} ms; while an update runs: on its device {a['act_during_update_same_device_ms']:.2f} ms, "
+          f"on the acting device ({a['acting_device']}) {a['act_during_update_acting_device_ms']:.2f} ms")
     print("trainer steps/s by env.num_envs: " + ", ".join(f"{n}: {v:.1f}" for n, v in results["num_envs"].items()))
     r = results["replay"]
     print(f"replay: {r['bytes_per_transition']:.0f} bytes per transition, {r['buffer_gib']:.3f} GiB at "

@@ -8,6 +8,7 @@ and are returned as a list of device dicts for the caller to fetch when it wants
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from typing import Any, Callable, NamedTuple
 
 import gymnasium as gym
@@ -42,28 +43,81 @@ def update_due(step: int, learning_starts: int, train_freq: int, buffer: ReplayB
     return step >= learning_starts and step % train_freq == 0 and buffer.can_sample()
 
 
+def request_acting_device() -> None:
+    """Ask JAX for a second CPU device to act on (``jax_num_cpu_devices``), which it grants only
+    before its backends start: call it before any JAX operation. Afterwards it does nothing and
+    :func:`acting_device` finds the devices there are."""
+    try:
+        jax.config.update("jax_num_cpu_devices", max(2, jax.config.jax_num_cpu_devices))
+    except RuntimeError:  # the backends are running
+        pass
+
+
+def acting_device(update_device: jax.Device) -> jax.Device | None:
+    """A device to act on while ``update_device`` runs an update: another device of its platform,
+    else the host CPU when the update runs on an accelerator; None when there is none.
+
+    A separate device is what lets the two run at once: the CPU client (and a GPU's stream) runs
+    the programs of one device one after another, so an act queued behind an update waits for it.
+    """
+    others = [d for d in jax.devices(update_device.platform) if d != update_device]
+    if others:
+        return others[0]
+    if update_device.platform != "cpu":
+        return jax.devices("cpu")[0]
+    return None
+
+
 class Learner:
     """The training state, the state that ``act`` reads, and the update between them.
 
     ``overlap=False``: ``act`` reads the newest state, so the step after an update waits for it.
     ``overlap=True``: ``act`` reads a copy of the online parameters from before the newest update
-    (one update old), so the engine steps and ``act`` runs while that update computes (JAX
-    dispatches it asynchronously and the engine is a separate process). The copy holds only what
-    ``act`` reads (online parameters, step), so the update can still donate the full state.
+    (one update old), kept on :attr:`acting_device`, so the engine steps and ``act`` runs there
+    while that update computes (JAX dispatches it asynchronously, and the engine releases the GIL).
+    The copy holds only what ``act`` reads (online parameters, step), so the update can still donate
+    the full state. Whatever else ``act`` takes as a JAX array (noise states, keys) is made there
+    too (:meth:`place`, :meth:`init_noise`). Without a second device (:func:`request_acting_device`
+    came too late) it acts on the update's device, one update old still but waiting for each
+    update, and says so.
     """
 
     def __init__(self, agent: Agent, state: Any, overlap: bool = False):
         self.overlap = overlap
         self._update = agent.update_step
         self.state = state
+        self.update_device = next(iter(jax.tree.leaves(state.params.online)[0].devices()))
+        self.acting_device = None
+        if overlap:
+            self.acting_device = acting_device(self.update_device)
+            if self.acting_device is None:
+                warnings.warn("train.overlap=true found no second device to act on (JAX's backends started before "
+                              "dacan_jax.loop.request_acting_device() was called): each act will wait for the "
+                              "update before it", stacklevel=2)
         self.acting = self._acting_copy(state) if overlap else state
+        self._init_noise = jax.jit(agent.init_noise)
+
+    def place(self, tree):
+        """``tree`` on the device that ``act`` runs on (unchanged unless acting has a device of its own).
+        Keys to split for ``act`` belong there too: an operation on the update's device, however
+        small, waits for the update."""
+        return tree if self.acting_device is None else jax.device_put(tree, self.acting_device)
+
+    def init_noise(self, key):
+        """A fresh exploration-noise state, computed where ``act`` runs (``key`` placed there)."""
+        return self._init_noise(self.place(key))
 
     @staticmethod
     @jax.jit
-    def _acting_copy(state):
+    def _copy(state):
         online = jax.tree.map(jnp.copy, state.params.online)
         return state._replace(params=state.params._replace(online=online, target=None), opt_states=None,
                               step=jnp.copy(state.step), key=jnp.copy(state.key))
+
+    def _acting_copy(self, state):
+        # Copied on the update's device first: the update donates ``state``, and the copy's own
+        # buffers can then move to the acting device whenever the update before this one is done.
+        return self.place(self._copy(state))
 
     def update(self, batch) -> dict:
         if self.overlap:
@@ -102,8 +156,8 @@ def collect_and_learn(
     ``overlap``: act on parameters one update old while the newest update runs (see :class:`Learner`)."""
     learner = Learner(agent, state, overlap)
     obs, info = env.reset(seed=seed)
-    key, k_noise = jax.random.split(key)
-    noise_state = agent.init_noise(k_noise)
+    key, k_noise = jax.random.split(learner.place(key))
+    noise_state = learner.init_noise(k_noise)
     episode_return, episode_length = 0.0, 0
     returns, lengths, logged = [], [], []
     updates = 0
@@ -122,7 +176,7 @@ def collect_and_learn(
                 on_episode(step + 1, episode_return, episode_length, info)
             obs, info = env.reset()
             key, k_noise = jax.random.split(key)
-            noise_state = agent.init_noise(k_noise)
+            noise_state = learner.init_noise(k_noise)
             episode_return, episode_length = 0.0, 0
         if update_due(step + 1, learning_starts, train_freq, buffer):
             metrics = learner.update(buffer.sample(batch_size))

@@ -243,6 +243,10 @@ def train(cfg, run_dir: Path) -> int:
     for name in ("absl", "jax"):
         logging.getLogger(name).setLevel(logging.WARNING)
     config_lib.validate(cfg)
+    if cfg.train.overlap:  # before the first JAX operation (the checkpointer's included)
+        from dacan_jax.loop import request_acting_device
+
+        request_acting_device()
     resuming = cfg.resume is not None
     checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
     if resuming:
@@ -291,13 +295,16 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
         stop["signal"] = signal.Signals(signum).name
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    act_key, noise_key = jax.random.key(cfg.seed + 1), jax.random.key(cfg.seed + 2)
     step, episodes = int(meta["env_step"]), int(meta["episodes"])
     log = MetricsLog(run_dir, resume_step=step if cfg.resume is not None else None)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
     learner = Learner(agent, state, overlap=cfg.train.overlap)
+    if learner.acting_device is not None:
+        print(f"train.overlap: acting on {learner.acting_device} while {learner.update_device} updates", flush=True)
+    updates = int(state.step)
+    noise_key = learner.place(jax.random.key(cfg.seed + 2))  # fold_in runs where act runs
     n = len(envs)
 
     @jit
@@ -305,7 +312,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
         """One act for all engines: the agent's act vmapped over observations, noise states and keys.
         The keys derive from the step counter (so a resumed run draws the same streams), in here
         because PRNG ops run eagerly outside jit cost about a millisecond each on the host."""
-        keys = jax.random.split(jax.random.fold_in(act_key, step), n)
+        keys = jax.random.split(jax.random.fold_in(jax.random.key(cfg.seed + 1), step), n)
         return jax.vmap(agent.pure_act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
 
     def wall() -> float:
@@ -321,7 +328,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
         plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title)
 
     def new_noise(episode: int):
-        return agent.init_noise(jax.random.fold_in(noise_key, episode))
+        return learner.init_noise(jax.random.fold_in(noise_key, episode))
 
     # Engine i starts episode number ``episodes + i``; every new episode takes the next free number.
     obs, noise = [], []
@@ -366,12 +373,13 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                         episode_return[i], episode_length[i] = 0.0, 0
                     if update_due(step, cfg.train.learning_starts, cfg.train.train_freq, buffer):
                         metrics = learner.update(buffer.sample(cfg.train.batch_size))
-                        if int(learner.state.step) % cfg.train.log_every_updates == 0:
+                        updates += 1  # counted here: reading learner.state.step would wait for the update
+                        if updates % cfg.train.log_every_updates == 0:
                             now = time.perf_counter()
                             rate = (step - rate_step) / max(now - rate_time, 1e-9)
                             rate_step, rate_time = step, now
                             values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
-                            log.write(kind="train", step=step, wall_time=wall(), updates=int(learner.state.step),
+                            log.write(kind="train", step=step, wall_time=wall(), updates=updates,
                                       steps_per_s=rate, **values)
                             line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
                                     f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")

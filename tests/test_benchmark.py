@@ -31,6 +31,10 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
                                      "trainer_steps_per_s", "trainer_overlap_steps_per_s", "trainer_vs_parts"}
     assert set(data["num_envs"]) == {"2"}
     assert set(data["env"]) >= {"env_steps_per_s", "bare_steps_per_s", "overhead_ratio"}
+    assert set(data["act_during_update"]) >= {"act_alone_ms", "act_during_update_same_device_ms",
+                                              "act_during_update_acting_device_ms"}
+    assert data["act_during_update"]["acting_device"] == "cpu:1"
+    assert "overlap_vs_no_overlap" in data["training"]
     assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
     assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     assert data["matmul_update_shape"]["gflops"] > 0

@@ -33,20 +33,22 @@ def random_policy_return(env, episodes, seed):
     return total / episodes
 
 
-@pytest.mark.parametrize("num_continuous", [1, 2])
-def test_dacan_solves_the_hybrid_probe(num_continuous):
+@pytest.mark.parametrize("num_continuous, overlap", [(1, False), (2, True)])
+def test_dacan_solves_the_hybrid_probe(num_continuous, overlap):
+    """With ``overlap`` the loop acts on the second CPU device (tests/conftest.py), one update old."""
     env = HybridProbeEnv(num_discrete=3, num_continuous=num_continuous)
     agent = make("dacan", spec_from_env(env), PROBE_CONFIG)
     state = agent.init(jax.random.key(1))
     buffer = ReplayBuffer(5000, (36, 36), 1, num_continuous, seed=1)
     start = time.perf_counter()
     result = collect_and_learn(
-        env, agent, state, buffer, jax.random.key(2), total_steps=2000, learning_starts=200, train_freq=1, batch_size=64, seed=1
+        env, agent, state, buffer, jax.random.key(2), total_steps=2000, learning_starts=200, train_freq=1, batch_size=64, seed=1,
+        overlap=overlap,
     )
     elapsed = time.perf_counter() - start
     greedy = evaluate_greedy(env, agent, result.state, episodes=200)
     baseline = random_policy_return(env, 200, seed=5)
-    print(f"n={num_continuous}: greedy return {greedy.mean():.3f}, random {baseline:.3f}, {elapsed:.1f}s for 2000 steps")
+    print(f"n={num_continuous}, overlap={overlap}: greedy return {greedy.mean():.3f}, random {baseline:.3f}, {elapsed:.1f}s for 2000 steps")
     assert int(result.state.step) == 2000 - 200 + 1
     assert baseline < 0.25  # the task is not solved by chance
     assert greedy.mean() >= 0.85  # the optimum is 1

@@ -122,9 +122,10 @@ def test_evaluate_a_run_without_checkpoint_is_one_line(tmp_path):
 
 
 def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
+    """The first part runs with ``train.overlap=true`` (acting on a second CPU device), the resumed without."""
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "dacan_jax.train", "experiment=defend_the_center", "train.total_steps=100000",
-           "checkpoint.every_steps=100000", *TINY, f"hydra.run.dir={run_dir}"]
+           "checkpoint.every_steps=100000", "train.overlap=true", *TINY, f"hydra.run.dir={run_dir}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
     while time.time() < deadline:  # wait until it is learning
@@ -135,6 +136,7 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err[-2000:]
     assert "stopped by SIGTERM" in out
+    assert "train.overlap: acting on cpu:1 while cpu:0 updates" in out
     stopped_at = max(int(p.name) for p in (run_dir / "checkpoints").iterdir())
     assert 64 < stopped_at < 100000
     episodes_before = [r for r in read_rows(run_dir) if r["kind"] == "episode"]
