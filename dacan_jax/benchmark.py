@@ -344,15 +344,26 @@ def main(argv: list[str] | None = None) -> int:
     results["matmul_update_shape"] = {"shape": "32x1568 @ 1568x1568", "gflops": ceilings["matmul_32x1568x1568_gflops"]}
     results["memory_bandwidth"] = {"array_mib": 128, "gbytes_per_s": bandwidth}
     results["env"] = bench_env(env_steps)
-    results["training"] = bench_parts(parts_steps)
-    results["num_envs"] = {str(n): bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
-    results["training"]["trainer_steps_per_s"] = results["num_envs"].get("1") or bench_trainer(trainer_steps)
-    results["training"]["trainer_overlap_steps_per_s"] = bench_trainer(trainer_steps, overlap=True)
-    results["training"]["overlap_vs_no_overlap"] = (results["training"]["trainer_overlap_steps_per_s"]
-                                                    / results["training"]["trainer_steps_per_s"])
+    # The host loop's parts, the trainer and the trainer with overlap, in rounds: the machine drifts from
+    # minute to minute, so each ratio is the median of its rounds' ratios.
+    parts, plain, overlapped = [], [], []
+    for _ in range(1 if args.quick or args.smoke else 3):
+        parts.append(bench_parts(parts_steps))
+        plain.append(bench_trainer(trainer_steps))
+        overlapped.append(bench_trainer(trainer_steps, overlap=True))
+    sums, plain, overlapped = (np.asarray([p["sum_of_parts_steps_per_s"] for p in parts]), np.asarray(plain),
+                               np.asarray(overlapped))
+    training = {k: float(np.median([p[k] for p in parts])) for k in ("act_env_store_ms", "sample_update_ms")}
+    training.update(train_freq=parts[0]["train_freq"], sum_of_parts_steps_per_s=float(np.median(sums)),
+                    trainer_steps_per_s=float(np.median(plain)), trainer_vs_parts=float(np.median(plain / sums)),
+                    trainer_overlap_steps_per_s=float(np.median(overlapped)),
+                    overlap_vs_no_overlap=float(np.median(overlapped / plain)),
+                    rounds=[{"sum_of_parts": float(a), "trainer": float(b), "trainer_overlap": float(c)}
+                            for a, b, c in zip(sums, plain, overlapped)])
+    results["training"] = training
+    results["num_envs"] = {str(n): training["trainer_steps_per_s"] if n == 1 else
+                           bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["act_during_update"] = bench_act_during_update(3 if args.smoke else 10)
-    results["training"]["trainer_vs_parts"] = (results["training"]["trainer_steps_per_s"]
-                                               / results["training"]["sum_of_parts_steps_per_s"])
     results["replay"] = bench_replay_memory()
 
     skinny = ceilings["matmul_32x1568x1568_gflops"]
@@ -379,6 +390,9 @@ def main(argv: list[str] | None = None) -> int:
           f"sample+update {t['sample_update_ms']:.1f} ms -> sum of parts {t['sum_of_parts_steps_per_s']:.1f} steps/s; "
           f"trainer {t['trainer_steps_per_s']:.1f} steps/s ({t['trainer_vs_parts']:.2f}x the parts), "
           f"with overlap {t['trainer_overlap_steps_per_s']:.1f} ({t['overlap_vs_no_overlap']:.2f}x)")
+    if len(t["rounds"]) > 1:
+        print("  rounds (sum of parts / trainer / with overlap): " + ", ".join(
+            f"{r['sum_of_parts']:.1f}/{r['trainer']:.1f}/{r['trainer_overlap']:.1f}" for r in t["rounds"]))
     a = results["act_during_update"]
     print(f"act alone {a['act_alone_ms']:.2f} ms; while an update runs: on its device {a['act_during_update_same_device_ms']:.2f} ms, "
           f"on the acting device ({a['acting_device']}) {a['act_during_update_acting_device_ms']:.2f} ms")
