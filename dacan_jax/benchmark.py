@@ -30,7 +30,7 @@ import numpy as np
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
-from dacan_jax.loop import act_and_store, acting_device, collect_and_learn, request_acting_device
+from dacan_jax.loop import Learner, act_and_store, acting_device, collect_and_learn, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
 
 
@@ -222,11 +222,8 @@ def bench_act_during_update(rounds: int) -> dict:
         raise RuntimeError("no second device to act on: call dacan_jax.loop.request_acting_device() before JAX starts")
     batch = random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, 32)
     obs = np.zeros(BENCH_SPEC.obs_shape, np.uint8)
-    on = {}
-    for name, device in (("same", update_device), ("acting", other)):
-        online = jax.device_put(jax.tree.map(jax.numpy.copy, state.params.online), device)
-        acting = state._replace(params=state.params._replace(online=online, target=None), opt_states=None)
-        on[name] = jax.device_put((acting, agent.init_noise(jax.random.key(1)), jax.random.key(2)), device)
+    acting = (Learner._copy(state), agent.init_noise(jax.random.key(1)), jax.random.key(2))  # what act reads
+    on = {"same": jax.device_put(acting, update_device), "acting": jax.device_put(acting, other)}
 
     def act(name):
         acting, noise_state, key = on[name]

@@ -8,6 +8,7 @@ and are returned as a list of device dicts for the caller to fetch when it wants
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 from typing import Any, Callable, NamedTuple
 
@@ -46,7 +47,10 @@ def update_due(step: int, learning_starts: int, train_freq: int, buffer: ReplayB
 def request_acting_device() -> None:
     """Ask JAX for a second CPU device to act on (``jax_num_cpu_devices``), which it grants only
     before its backends start: call it before any JAX operation. Afterwards it does nothing and
-    :func:`acting_device` finds the devices there are."""
+    :func:`acting_device` finds the devices there are; so it does where XLA_FLAGS already sets
+    the CPU device count (``--xla_force_host_platform_device_count``)."""
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return
     try:
         jax.config.update("jax_num_cpu_devices", max(2, jax.config.jax_num_cpu_devices))
     except RuntimeError:  # the backends are running
