@@ -30,7 +30,7 @@ import numpy as np
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
-from dacan_jax.loop import Learner, act_and_store, acting_device, collect_and_learn, request_acting_device
+from dacan_jax.loop import Learner, act_and_store, collect_and_learn, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
 
 
@@ -216,14 +216,13 @@ def bench_act_during_update(rounds: int) -> dict:
     and on the second device ``train.overlap`` acts on (``loop.acting_device``). Medians of ``rounds``."""
     agent = make("dacan", BENCH_SPEC, DacanConfig())
     state = agent.init(jax.random.key(0))
-    update_device = next(iter(jax.tree.leaves(state.params.online)[0].devices()))
-    other = acting_device(update_device)
-    if other is None:
+    learner = Learner(agent, state, overlap=True)  # only for its acting copy and devices
+    if learner.acting_device is None:
         raise RuntimeError("no second device to act on: call dacan_jax.loop.request_acting_device() before JAX starts")
     batch = random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, 32)
     obs = np.zeros(BENCH_SPEC.obs_shape, np.uint8)
-    acting = (Learner._copy(state), agent.init_noise(jax.random.key(1)), jax.random.key(2))  # what act reads
-    on = {"same": jax.device_put(acting, update_device), "acting": jax.device_put(acting, other)}
+    acting = (learner.acting, learner.init_noise(jax.random.key(1)), learner.place(jax.random.key(2)))  # what act reads
+    on = {"same": jax.device_put(acting, learner.update_device), "acting": acting}
 
     def act(name):
         acting, noise_state, key = on[name]
@@ -248,7 +247,7 @@ def bench_act_during_update(rounds: int) -> dict:
     return {"act_alone_ms": 1e3 * float(np.median(alone)),
             "act_during_update_same_device_ms": 1e3 * float(np.median(during["same"])),
             "act_during_update_acting_device_ms": 1e3 * float(np.median(during["acting"])),
-            "acting_device": str(other)}
+            "acting_device": str(learner.acting_device)}
 
 
 def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) -> dict:
