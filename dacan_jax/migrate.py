@@ -1,6 +1,6 @@
 """Reading checkpoints written by earlier layouts of the networks' parameters.
 
-Two layouts changed, both for speed (README, Speed and memory), with the same numbers after the change:
+Three layouts changed, all for speed (README, Speed and memory), with the same numbers after the change:
 
 1. The critic's "actor to critic" layer (DACAN, DDPG, MADDPG, NNC) was one dense layer over [features,
    actions], ``{"kernel": (F + n, W), "bias": (W,)}``; it is now its two row blocks,
@@ -9,6 +9,9 @@ Two layouts changed, both for speed (README, Speed and memory), with the same nu
    ``heads/Dense_1`` (2, W, k); the two actor-to-critic layers are now stored side by side,
    ``actor_to_critic_layer`` with (F, 2W) and (n, 2W) blocks, and the Q layers as ``q_kernel`` (2, W, k)
    and ``q_bias`` (2, k).
+3. The dense layers were flax's ``nn.Dense``, ``{"kernel": (inputs, features), "bias"}``; they are now
+   ``networks.Dense``, ``{"weight": (features, inputs), "bias"}``, the kernel transposed (stacked
+   layers, the continuous actors', transpose their last two axes).
 
 ``to_template(raw, template)`` rewrites a checkpoint's raw tree (orbax's nested dicts and lists, no
 template) wherever it holds an old layout, then arranges its leaves in ``template``'s structure. The
@@ -48,6 +51,12 @@ def _rewrite(node: Any, template: Any) -> Any:
 
         if isinstance(layer, dict) and "kernel" in layer and new_layer is not None:
             node["actor_to_critic_layer"] = split(np.asarray(layer["kernel"]), layer["bias"])
+        for name, child in node.items():  # flax's dense layers -> networks.Dense
+            new_child = sub.get(name)
+            if (isinstance(child, dict) and "kernel" in child and isinstance(new_child, dict)
+                    and "weight" in new_child and "kernel" not in new_child):
+                rest = {k: v for k, v in child.items() if k != "kernel"}
+                node[name] = {"weight": np.swapaxes(np.asarray(child["kernel"]), -1, -2), **rest}
         heads = node.get("heads")
         if isinstance(heads, dict) and "Dense_0" in heads and new_layer is not None and "q_kernel" in sub:
             kernel = np.asarray(heads["Dense_0"]["kernel"])  # (2, F + n, W): head j's layer at [j]

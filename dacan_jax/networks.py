@@ -1,6 +1,7 @@
 """Flax modules of the paper's networks (section 5, "Network architecture", and section 10).
 
 - ``BaseNetwork``: conv 32 8x8/4, conv 64 4x4/2, conv 32 3x3/1, dense 1568, all ReLU, Xavier init.
+  The dense layers (``Dense``) store their weights (features, inputs), PyTorch's layout, for speed.
 - ``Critic``: base network, then the "actor to critic" layer (1568, ReLU) over the base features
   concatenated with the n continuous actions, then one linear Q output per discrete action:
   ``Q(s, a_c^1..n)[a_d]``. The layer's state half is exposed (``project``) so that the losses that
@@ -25,6 +26,23 @@ import jax.numpy as jnp
 xavier = nn.initializers.xavier_uniform()
 
 
+class Dense(nn.Module):
+    """A dense layer y = x W^T + b with W stored (features, inputs), as PyTorch's ``nn.Linear`` stores it.
+
+    The numbers are flax's ``nn.Dense`` with kernel W^T, initialised alike (Xavier-uniform over
+    (inputs, features), then transposed). Stored this way for speed alone: at batch 32, XLA's CPU
+    matmul reads a weight whose contracted axis is contiguous faster, and DACAN's ``update_step`` takes
+    about 0.9x the time it takes with flax's layout (README, Speed and memory)."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        weight = self.param("weight", lambda key: xavier(key, (x.shape[-1], self.features)).T)
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        return x @ weight.T + bias
+
+
 class BaseNetwork(nn.Module):
     """The paper's base layers 1-4 (section 10). Takes uint8 frames (B, H, W, S)."""
 
@@ -37,7 +55,7 @@ class BaseNetwork(nn.Module):
         x = nn.relu(nn.Conv(64, (4, 4), (2, 2), padding="VALID", kernel_init=xavier)(x))
         x = nn.relu(nn.Conv(32, (3, 3), (1, 1), padding="VALID", kernel_init=xavier)(x))
         x = x.reshape(x.shape[:-3] + (-1,))
-        return nn.relu(nn.Dense(self.features, kernel_init=xavier)(x))
+        return nn.relu(Dense(self.features)(x))
 
 
 class ActorToCritic(nn.Module):
@@ -81,7 +99,7 @@ class Critic(nn.Module):
     def setup(self):
         self.torso = BaseNetwork(self.torso_features)
         self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions)
-        self.q_layer = nn.Dense(self.num_discrete, kernel_init=xavier)
+        self.q_layer = Dense(self.num_discrete)
 
     def features(self, obs: jax.Array) -> jax.Array:
         return self.torso(obs)
@@ -108,7 +126,7 @@ class DiscreteActor(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         if self.with_torso:
             x = BaseNetwork(self.torso_features)(x)
-        return nn.Dense(self.num_discrete, kernel_init=xavier)(x)  # logits; pi = softmax(logits)
+        return Dense(self.num_discrete)(x)  # logits; pi = softmax(logits)
 
 
 class ContinuousActor(nn.Module):
@@ -119,7 +137,7 @@ class ContinuousActor(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         if self.with_torso:
             x = BaseNetwork(self.torso_features)(x)
-        return jnp.tanh(nn.Dense(1, kernel_init=xavier)(x))[..., 0]
+        return jnp.tanh(Dense(1)(x))[..., 0]
 
 
 class HybridParams(NamedTuple):
@@ -199,7 +217,7 @@ class QNetwork(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return nn.Dense(self.num_actions, kernel_init=xavier)(BaseNetwork(self.torso_features)(obs))
+        return Dense(self.num_actions)(BaseNetwork(self.torso_features)(obs))
 
 
 class ActorCriticParams(NamedTuple):

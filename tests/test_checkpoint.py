@@ -109,6 +109,9 @@ def _map_dicts(tree, fn):
 
 def _old_layout(node):
     """The parameter layouts before the speed changes (dacan_jax.migrate's docstring), from today's."""
+    for name, child in list(node.items()):  # networks.Dense -> flax's nn.Dense
+        if isinstance(child, dict) and "weight" in child:
+            node[name] = {"kernel": np.swapaxes(child["weight"], -1, -2), **{k: v for k, v in child.items() if k != "weight"}}
     layer = node.get("actor_to_critic_layer")
     if isinstance(layer, dict) and "kernel_features" in layer:
         kernel = np.concatenate([layer["kernel_features"], layer["kernel_actions"]])

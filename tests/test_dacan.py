@@ -212,26 +212,49 @@ def test_compiler_options_apply_on_cpu_and_fall_back_when_xla_rejects_them(monke
 
 @pytest.mark.parametrize("num_continuous", [1, 2])
 def test_update_step_equals_the_straightforward_version(num_continuous):
-    """DACAN's update (the actor-to-critic layer's state half computed once per state, one-pass Adam,
-    compiled with the agents' XLA options) gives the numbers of the straightforward one: a dense layer
-    over [features, actions] for every Q and optax's chain + apply_updates + incremental_update, under
-    XLA's default options, over three updates."""
+    """DACAN's update (the actor-to-critic layer's state half computed once per state, dense weights
+    stored (out, in), one-pass Adam, compiled with the agents' XLA options) gives the numbers of the
+    straightforward one: flax's nn.Conv and nn.Dense layers, a dense layer over [features, actions]
+    for every Q, and optax's chain + apply_updates + incremental_update, under XLA's default options,
+    over three updates."""
     import dataclasses
 
+    import flax.linen as nn
     import optax
 
     from dacan_jax.agents import dacan
     from dacan_jax.agents.base import polyak
     from dacan_jax.networks import HybridNetworks
 
+    class FlaxBaseNetwork(nn.Module):  # the paper's base network in flax's own layers
+        features: int
+
+        @nn.compact
+        def __call__(self, obs):
+            x = obs.astype(jnp.float32) / 255.0
+            x = nn.relu(nn.Conv(32, (8, 8), (4, 4), padding="VALID")(x))
+            x = nn.relu(nn.Conv(64, (4, 4), (2, 2), padding="VALID")(x))
+            x = nn.relu(nn.Conv(32, (3, 3), (1, 1), padding="VALID")(x))
+            return nn.relu(nn.Dense(self.features)(x.reshape(x.shape[:-3] + (-1,))))
+
+    def flax_dense(layer):  # networks.Dense's {"weight": (out, in)} as nn.Dense's {"kernel": (in, out)}
+        return {"kernel": jnp.swapaxes(layer["weight"], -1, -2), "bias": layer["bias"]}
+
+    def dense(layer, x):
+        return nn.Dense(layer["bias"].shape[-1]).apply({"params": flax_dense(layer)}, x)
+
     @dataclasses.dataclass(frozen=True)
-    class Concatenating(HybridNetworks):
+    class Straightforward(HybridNetworks):
+        def features(self, critic_params, obs):
+            torso = dict(critic_params["params"]["torso"], Dense_0=flax_dense(critic_params["params"]["torso"]["Dense_0"]))
+            return FlaxBaseNetwork(self.torso_features).apply({"params": torso}, obs)
+
         def q_values(self, critic_params, features, actions):
             p = critic_params["params"]
             layer = p["actor_to_critic_layer"]
             kernel = jnp.concatenate([layer["kernel_features"], layer["kernel_actions"]])
             h = jax.nn.relu(jnp.concatenate([features, actions], axis=-1) @ kernel + layer["bias"])
-            return h @ p["q_layer"]["kernel"] + p["q_layer"]["bias"]
+            return dense(p["q_layer"], h)
 
         def project(self, critic_params, features):
             return features
@@ -239,11 +262,19 @@ def test_update_step_equals_the_straightforward_version(num_continuous):
         def q_from_projection(self, critic_params, features, actions):
             return self.q_values(critic_params, features, actions)
 
+        def discrete_logits(self, discrete_params, actor_input):
+            return dense(discrete_params["params"]["Dense_0"], actor_input)
+
+        def continuous_actions(self, continuous_params, actor_input):
+            layer = continuous_params["params"]["Dense_0"]  # (n, 1, F) weights, one actor per row
+            return jnp.stack([jnp.tanh(dense(jax.tree.map(lambda a: a[j], layer), actor_input))[..., 0]
+                              for j in range(layer["bias"].shape[0])], axis=-1)
+
     spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
     config = DacanConfig(tau=0.05, max_grad_norm=1.0, **SMALL)
     agent = make("dacan", spec, config)
     networks = agent.networks
-    straight = Concatenating(networks.num_discrete, networks.num_continuous, networks.shared_torso,
+    straight = Straightforward(networks.num_discrete, networks.num_continuous, networks.shared_torso,
                              networks.torso_features, networks.actor_to_critic)
     loss_fn = dacan.make_loss_fn(straight, config)
     optimizers = [optax.chain(optax.clip_by_global_norm(1.0), optax.adam(config.critic_learning_rate)),

@@ -36,7 +36,7 @@ from dacan_jax.agents.base import (
     Action, ActionSpec, Agent, OnlineAndTarget, entropy, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
-from dacan_jax.networks import ActorToCritic, BaseNetwork, xavier
+from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
 from dacan_jax.replay import Batch
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -115,9 +115,9 @@ class HybridPolicy(nn.Module):
 
     @nn.compact
     def __call__(self, features: jax.Array):
-        logits = nn.Dense(self.num_discrete, kernel_init=xavier)(features)
-        mean = nn.Dense(self.num_continuous, kernel_init=xavier)(features)
-        log_std = jnp.clip(nn.Dense(self.num_continuous, kernel_init=xavier)(features), LOG_STD_MIN, LOG_STD_MAX)
+        logits = Dense(self.num_discrete)(features)
+        mean = Dense(self.num_continuous)(features)
+        log_std = jnp.clip(Dense(self.num_continuous)(features), LOG_STD_MIN, LOG_STD_MAX)
         return logits, mean, log_std
 
 
