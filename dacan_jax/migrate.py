@@ -1,17 +1,18 @@
 """Reading checkpoints written by earlier layouts of the networks' parameters.
 
-Three layouts changed, all for speed (README, Speed and memory), with the same numbers after the change:
+The layouts changed three times, always for speed (README, Speed and memory), with the same numbers
+after each change:
 
 1. The critic's "actor to critic" layer (DACAN, DDPG, MADDPG, NNC) was one dense layer over [features,
-   actions], ``{"kernel": (F + n, W), "bias": (W,)}``; it is now its two row blocks,
+   actions], ``{"kernel": (F + n, W), "bias": (W,)}``; it became its two row blocks,
    ``{"kernel_features": (F, W), "kernel_actions": (n, W), "bias": (W,)}``.
 2. Hybrid SAC's twin heads were ``nn.vmap``-ed dense layers, ``heads/Dense_0`` (2, F + n, W) and
-   ``heads/Dense_1`` (2, W, k); the two actor-to-critic layers are now stored side by side,
-   ``actor_to_critic_layer`` with (F, 2W) and (n, 2W) blocks, and the Q layers as ``q_kernel`` (2, W, k)
-   and ``q_bias`` (2, k).
-3. The dense layers were flax's ``nn.Dense``, ``{"kernel": (inputs, features), "bias"}``; they are now
-   ``networks.Dense``, ``{"weight": (features, inputs), "bias"}``, the kernel transposed (stacked
-   layers, the continuous actors', transpose their last two axes).
+   ``heads/Dense_1`` (2, W, k); the two actor-to-critic layers became one layer of two blocks,
+   (F, 2W) and (n, 2W), and the Q layers ``q_kernel`` (2, W, k) and ``q_bias`` (2, k).
+3. Every weight of a dense layer is now stored (outputs, inputs), PyTorch's layout: flax's ``nn.Dense``
+   ``{"kernel": (inputs, features), "bias"}`` became ``networks.Dense`` ``{"weight": (features, inputs),
+   "bias"}`` (stacked layers, the continuous actors', transpose their last two axes), and the
+   actor-to-critic layer's blocks became ``{"weight_features": (W, F), "weight_actions": (W, n)}``.
 
 ``to_template(raw, template)`` rewrites a checkpoint's raw tree (orbax's nested dicts and lists, no
 template) wherever it holds an old layout, then arranges its leaves in ``template``'s structure. The
@@ -45,12 +46,16 @@ def _rewrite(node: Any, template: Any) -> Any:
         sub = template if isinstance(template, dict) else {}
         layer, new_layer = node.get("actor_to_critic_layer"), sub.get("actor_to_critic_layer")
 
-        def split(kernel, bias):  # one (F + n, W) kernel -> today's row blocks
-            rows = np.shape(new_layer["kernel_features"])[0]
-            return {"kernel_features": kernel[:rows], "kernel_actions": kernel[rows:], "bias": bias}
+        def split(kernel, bias):  # the layer as one (F + n, W) kernel -> today's (W, F) and (W, n) weights
+            features = np.shape(new_layer["weight_features"])[1]
+            return {"weight_features": kernel[:features].T, "weight_actions": kernel[features:].T, "bias": bias}
 
-        if isinstance(layer, dict) and "kernel" in layer and new_layer is not None:
-            node["actor_to_critic_layer"] = split(np.asarray(layer["kernel"]), layer["bias"])
+        if isinstance(layer, dict) and new_layer is not None and "weight_features" in new_layer:
+            if "kernel" in layer:  # before change 1
+                node["actor_to_critic_layer"] = split(np.asarray(layer["kernel"]), layer["bias"])
+            elif "kernel_features" in layer:  # after change 1, before change 3
+                kernel = np.concatenate([np.asarray(layer["kernel_features"]), np.asarray(layer["kernel_actions"])])
+                node["actor_to_critic_layer"] = split(kernel, layer["bias"])
         for name, child in node.items():  # flax's dense layers -> networks.Dense
             new_child = sub.get(name)
             if (isinstance(child, dict) and "kernel" in child and isinstance(new_child, dict)
@@ -58,7 +63,7 @@ def _rewrite(node: Any, template: Any) -> Any:
                 rest = {k: v for k, v in child.items() if k != "kernel"}
                 node[name] = {"weight": np.swapaxes(np.asarray(child["kernel"]), -1, -2), **rest}
         heads = node.get("heads")
-        if isinstance(heads, dict) and "Dense_0" in heads and new_layer is not None and "q_kernel" in sub:
+        if isinstance(heads, dict) and "Dense_0" in heads and new_layer is not None and "q_kernel" in sub:  # before change 2
             kernel = np.asarray(heads["Dense_0"]["kernel"])  # (2, F + n, W): head j's layer at [j]
             side_by_side = np.concatenate(list(kernel), axis=1)  # (F + n, 2W): head j's columns in block j
             node.pop("heads")

@@ -32,7 +32,7 @@ class Dense(nn.Module):
     The numbers are flax's ``nn.Dense`` with kernel W^T, initialised alike (Xavier-uniform over
     (inputs, features), then transposed). Stored this way for speed alone: at batch 32, XLA's CPU
     matmul reads a weight whose contracted axis is contiguous faster, and DACAN's ``update_step`` takes
-    about 0.9x the time it takes with flax's layout (README, Speed and memory)."""
+    about 0.97x the time it takes with flax's layout, DDQN's 0.95x (README, Speed and memory)."""
 
     features: int
 
@@ -59,35 +59,37 @@ class BaseNetwork(nn.Module):
 
 
 class ActorToCritic(nn.Module):
-    """The paper's "actor to critic" layer, relu([features, actions] W + b), with W kept as its two row
-    blocks W_f (features) and W_a (actions): relu(features W_f + b + actions W_a), the same numbers as one
-    dense layer over the concatenation. The state's half ``project`` (1568 x 1568 of the layer's work) is
+    """The paper's "actor to critic" layer, relu([features, actions] W^T + b), with W kept as its two
+    column blocks W_f (features) and W_a (actions): relu(features W_f^T + b + actions W_a^T), the same
+    numbers as one dense layer over the concatenation. The weights are stored (width, inputs), as
+    :class:`Dense` stores them. The state's half ``project`` (1568 x 1568 of the layer's work) is
     computed once per state and reused for every set of actions the losses score there."""
 
     width: int
     num_features: int
     num_actions: int
-    # Several critics' layers side by side (Hybrid SAC's twins): ``copies`` blocks of ``width`` units,
-    # each initialised as a layer of its own; one matmul computes them all.
+    # Several critics' layers side by side (Hybrid SAC's twins): ``copies`` blocks of ``width`` units
+    # (rows of the weights), each initialised as a layer of its own; one matmul computes them all.
     copies: int = 1
 
     def setup(self):
-        # Each block initialised as its rows of one Xavier-uniform (features + actions, width) matrix.
+        # Each block initialised as its columns of one Xavier-uniform (width, features + actions) weight,
+        # drawn as flax's nn.Dense draws its (features + actions, width) kernel.
         full = (self.num_features + self.num_actions, self.width)
 
         def init(key):
             keys = [key] if self.copies == 1 else jax.random.split(key, self.copies)
-            return jnp.concatenate([xavier(k, full) for k in keys], axis=1)
+            return jnp.concatenate([xavier(k, full).T for k in keys], axis=0)
 
-        self.kernel_features = self.param("kernel_features", lambda key: init(key)[: self.num_features])
-        self.kernel_actions = self.param("kernel_actions", lambda key: init(key)[self.num_features :])
+        self.weight_features = self.param("weight_features", lambda key: init(key)[:, : self.num_features])
+        self.weight_actions = self.param("weight_actions", lambda key: init(key)[:, self.num_features :])
         self.bias = self.param("bias", nn.initializers.zeros_init(), (self.copies * self.width,))
 
     def project(self, features: jax.Array) -> jax.Array:
-        return features @ self.kernel_features + self.bias
+        return features @ self.weight_features.T + self.bias
 
     def __call__(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
-        return nn.relu(projected + actions @ self.kernel_actions)
+        return nn.relu(projected + actions @ self.weight_actions.T)
 
 
 class Critic(nn.Module):

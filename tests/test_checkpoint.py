@@ -107,14 +107,19 @@ def _map_dicts(tree, fn):
     return tree
 
 
-def _old_layout(node):
-    """The parameter layouts before the speed changes (dacan_jax.migrate's docstring), from today's."""
+def _old_layout(node, before: int):
+    """The parameter layout before change ``before`` (1 or 3) of dacan_jax.migrate's docstring, from today's."""
     for name, child in list(node.items()):  # networks.Dense -> flax's nn.Dense
         if isinstance(child, dict) and "weight" in child:
             node[name] = {"kernel": np.swapaxes(child["weight"], -1, -2), **{k: v for k, v in child.items() if k != "weight"}}
     layer = node.get("actor_to_critic_layer")
-    if isinstance(layer, dict) and "kernel_features" in layer:
-        kernel = np.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+    if isinstance(layer, dict) and "weight_features" in layer:
+        kernel_features, kernel_actions = np.asarray(layer["weight_features"]).T, np.asarray(layer["weight_actions"]).T
+        if before == 3:  # the two row blocks of flax's layout
+            node["actor_to_critic_layer"] = {"kernel_features": kernel_features, "kernel_actions": kernel_actions,
+                                             "bias": layer["bias"]}
+            return node
+        kernel = np.concatenate([kernel_features, kernel_actions])
         node.pop("actor_to_critic_layer")
         if "q_kernel" in node:  # Hybrid SAC: two vmapped heads
             width = node["q_kernel"].shape[1]
@@ -136,13 +141,14 @@ def test_checkpoints_of_the_earlier_parameter_layouts_restore_into_todays(tmp_pa
     for name, config in (("dacan", DacanConfig(**small)), ("hybrid_sac", HybridSacConfig(**small))):
         agent = make(name, spec, config)
         state = trained_state(agent, filled_buffer(seed=0))
-        old = _map_dicts(state, _old_layout)
-        assert jax.tree.structure(old) != jax.tree.structure(state)
-        directory = tmp_path / name / "checkpoints"
-        Checkpointer(directory, keep=1, save_buffer=False).save(300, old, None, {"env_step": 300})
-        restored, _ = Checkpointer(directory, keep=1, save_buffer=False).restore(agent.init(jax.random.key(99)))
-        chex.assert_trees_all_equal(as_data(restored), as_data(state))  # params, targets and Adam moments
+        for before in (1, 3):
+            old = _map_dicts(state, lambda node: _old_layout(node, before))
+            assert jax.tree.structure(old) != jax.tree.structure(state)
+            directory = tmp_path / f"{name}_{before}" / "checkpoints"
+            Checkpointer(directory, keep=1, save_buffer=False).save(300, old, None, {"env_step": 300})
+            restored, _ = Checkpointer(directory, keep=1, save_buffer=False).restore(agent.init(jax.random.key(99)))
+            chex.assert_trees_all_equal(as_data(restored), as_data(state))  # params, targets and Adam moments
 
     # Another agent's checkpoint (DACAN's, into Hybrid SAC): an error that names the first leaf that differs.
     with pytest.raises(ValueError, match=r"^params/online/critic/params/actor_to_critic_layer/bias has shape \(16,\) in the checkpoint"):
-        Checkpointer(tmp_path / "dacan" / "checkpoints", keep=1, save_buffer=False).restore(agent.init(jax.random.key(0)))
+        Checkpointer(tmp_path / "dacan_3" / "checkpoints", keep=1, save_buffer=False).restore(agent.init(jax.random.key(0)))

@@ -252,7 +252,7 @@ def test_update_step_equals_the_straightforward_version(num_continuous):
         def q_values(self, critic_params, features, actions):
             p = critic_params["params"]
             layer = p["actor_to_critic_layer"]
-            kernel = jnp.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+            kernel = jnp.concatenate([layer["weight_features"], layer["weight_actions"]], axis=1).T  # (F + n, W)
             h = jax.nn.relu(jnp.concatenate([features, actions], axis=-1) @ kernel + layer["bias"])
             return dense(p["q_layer"], h)
 

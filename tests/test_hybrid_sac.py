@@ -47,8 +47,8 @@ def test_twin_critic_loss_sums_both_critics_at_the_taken_action():
 
 
 def test_twin_heads_side_by_side_equal_two_separate_heads():
-    """TwinCritic stores both heads' actor-to-critic layers as one (features + n, 2 x width) matrix;
-    head j is relu([f, a] W_j + b_j) @ Q_j + q_j with W_j, b_j its block of columns."""
+    """TwinCritic stores both heads' actor-to-critic layers as one (2 x width, features + n) weight;
+    head j is relu([f, a] W_j^T + b_j) @ Q_j + q_j with W_j, b_j its block of rows."""
     from dacan_jax.agents.hybrid_sac import TwinCritic
 
     critic = TwinCritic(num_discrete=3, num_actions=2, torso_features=16, actor_to_critic=8)
@@ -62,14 +62,14 @@ def test_twin_heads_side_by_side_equal_two_separate_heads():
     layer = p["actor_to_critic_layer"]
     features = critic.apply(params, obs, method=TwinCritic.features)
     inputs = jnp.concatenate([features, actions], axis=-1)
-    kernel = jnp.concatenate([layer["kernel_features"], layer["kernel_actions"]])
+    weight = jnp.concatenate([layer["weight_features"], layer["weight_actions"]], axis=1)
     for j in range(2):
         block = slice(8 * j, 8 * (j + 1))
-        hidden = jax.nn.relu(inputs @ kernel[:, block] + layer["bias"][block])
+        hidden = jax.nn.relu(inputs @ weight[block].T + layer["bias"][block])
         chex.assert_trees_all_close(q[j], hidden @ p["q_kernel"][j] + p["q_bias"][j], rtol=1e-5, atol=1e-6)
     # Each head is initialised as a layer of its own: its blocks differ.
-    initial = critic.init(jax.random.key(2), obs, actions)["params"]["actor_to_critic_layer"]["kernel_features"]
-    assert not np.allclose(initial[:, :8], initial[:, 8:])
+    initial = critic.init(jax.random.key(2), obs, actions)["params"]["actor_to_critic_layer"]["weight_features"]
+    assert not np.allclose(initial[:8], initial[8:])
 
 
 def test_policy_losses_by_hand():

@@ -32,10 +32,10 @@ def test_hybrid_networks_outputs(shared_torso, num_continuous):
     assert networks.discrete_logits(params.discrete_actor, actor_input).shape == (5, 4)
     # The critic's "actor to critic" layer reads the 1568 features and the n continuous actions.
     layer = params.critic["params"]["actor_to_critic_layer"]
-    assert layer["kernel_features"].shape == (1568, 1568) and layer["kernel_actions"].shape == (num_continuous, 1568)
-    # Both blocks drawn as rows of one Xavier-uniform (1568 + n, 1568) matrix.
+    assert layer["weight_features"].shape == (1568, 1568) and layer["weight_actions"].shape == (1568, num_continuous)
+    # Both blocks drawn as columns of one Xavier-uniform (1568, 1568 + n) weight.
     limit = np.sqrt(6 / (1568 + num_continuous + 1568))
-    for block in (layer["kernel_features"], layer["kernel_actions"]):
+    for block in (layer["weight_features"], layer["weight_actions"]):
         assert 0.9 * limit < np.abs(block).max() <= limit + 1e-6
     # Separate torsos give each actor a base network of its own; shared ones make actors heads.
     has_torso = "BaseNetwork_0" in params.discrete_actor["params"]

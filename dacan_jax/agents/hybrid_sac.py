@@ -77,7 +77,7 @@ class HybridSacConfig:
 class TwinCritic(nn.Module):
     """One base network and two Q heads, each DACAN's critic head (the "actor to critic" layer over
     [features, a_c], then one Q per discrete action): (2, B, k). The two heads' actor-to-critic layers
-    are stored side by side, one (features + n, 2 x width) matrix, so one matmul computes both and the
+    are stored stacked, one (2 x width, features + n) weight, so one matmul computes both and the
     state's half (``project``) is shared by every set of actions scored in a state."""
 
     num_discrete: int
