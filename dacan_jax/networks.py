@@ -40,6 +40,8 @@ class Dense(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         weight = self.param("weight", lambda key: xavier(key, (x.shape[-1], self.features)).T)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        if x.ndim == 2 and x.shape[0] == 1:  # one row (an act): W x, the matrix-vector product XLA's CPU
+            return (weight @ x[0] + bias)[None]  # emitter wants; as x W^T it first copies W transposed
         return x @ weight.T + bias
 
 

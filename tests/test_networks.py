@@ -48,7 +48,7 @@ def test_hybrid_networks_outputs(shared_torso, num_continuous):
         assert not np.allclose(kernel[0], kernel[1])
 
 
-@pytest.mark.parametrize("shape", [(5, 7), (2, 3, 7)])
+@pytest.mark.parametrize("shape", [(1, 7), (5, 7), (2, 3, 7)])  # (1, 7): the matrix-vector path of an act
 def test_dense_is_flax_dense_with_the_weight_transposed(shape):
     """networks.Dense stores W as (features, inputs): the numbers of flax's nn.Dense with kernel W^T,
     the same initial values (transposed) from the same key, and the same gradients."""
