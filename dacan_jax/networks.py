@@ -31,8 +31,9 @@ class Dense(nn.Module):
 
     The numbers are flax's ``nn.Dense`` with kernel W^T, initialised alike (Xavier-uniform over
     (inputs, features), then transposed). Stored this way for speed alone: at batch 32, XLA's CPU
-    matmul reads a weight whose contracted axis is contiguous faster, and DACAN's ``update_step`` takes
-    about 0.97x the time it takes with flax's layout, DDQN's 0.95x (README, Speed and memory)."""
+    matmul reads a weight whose contracted axis is contiguous faster. With the actor-to-critic layer
+    stored alike, DACAN's ``update_step`` takes 0.91-0.93x the time it takes in flax's layout, DDQN's
+    0.94-0.95x (README, Speed and memory)."""
 
     features: int
 
