@@ -26,6 +26,14 @@ import jax.numpy as jnp
 xavier = nn.initializers.xavier_uniform()
 
 
+def linear(x: jax.Array, weight: jax.Array) -> jax.Array:
+    """x W^T for a weight stored (outputs, inputs). One row (an act) as W x, the matrix-vector product
+    XLA's CPU emitter wants: written as x W^T it first copies W transposed (4.0 against 0.84 ms an act)."""
+    if x.ndim == 2 and x.shape[0] == 1:
+        return (weight @ x[0])[None]
+    return x @ weight.T
+
+
 class Dense(nn.Module):
     """A dense layer y = x W^T + b with W stored (features, inputs), as PyTorch's ``nn.Linear`` stores it.
 
@@ -41,9 +49,7 @@ class Dense(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         weight = self.param("weight", lambda key: xavier(key, (x.shape[-1], self.features)).T)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        if x.ndim == 2 and x.shape[0] == 1:  # one row (an act): W x, the matrix-vector product XLA's CPU
-            return (weight @ x[0] + bias)[None]  # emitter wants; as x W^T it first copies W transposed
-        return x @ weight.T + bias
+        return linear(x, weight) + bias
 
 
 class BaseNetwork(nn.Module):
@@ -89,10 +95,10 @@ class ActorToCritic(nn.Module):
         self.bias = self.param("bias", nn.initializers.zeros_init(), (self.copies * self.width,))
 
     def project(self, features: jax.Array) -> jax.Array:
-        return features @ self.weight_features.T + self.bias
+        return linear(features, self.weight_features) + self.bias
 
     def __call__(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
-        return nn.relu(projected + actions @ self.weight_actions.T)
+        return nn.relu(projected + linear(actions, self.weight_actions))
 
 
 class Critic(nn.Module):
