@@ -306,6 +306,11 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     updates = int(state.step)
     noise_key = learner.place(jax.random.key(cfg.seed + 2))  # fold_in runs where act runs
     n = len(envs)
+    # The loop's settings as plain ints: an OmegaConf attribute read costs tens of microseconds, and
+    # the reads in the loop were 8% of a py-spy profile of training (README, Speed and memory).
+    total_steps, base_seed = int(cfg.train.total_steps), int(cfg.seed)
+    learning_starts, train_freq, batch_size = int(cfg.train.learning_starts), int(cfg.train.train_freq), int(cfg.train.batch_size)
+    log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
 
     @jit
     def act(state, obs, noise_state, step):
@@ -333,7 +338,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     # Engine i starts episode number ``episodes + i``; every new episode takes the next free number.
     obs, noise = [], []
     for i, env in enumerate(envs.envs):
-        obs.append(env.reset(seed=cfg.seed + episodes + i)[0])
+        obs.append(env.reset(seed=base_seed + episodes + i)[0])
         noise.append(new_noise(episodes + i))
     next_episode_seed = episodes + n
     noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
@@ -346,14 +351,14 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     interrupted = False
     try:
         with Progress(*columns, disable=not sys.stdout.isatty()) as progress:
-            task = progress.add_task(title, total=cfg.train.total_steps, completed=step, info="")
-            while step < cfg.train.total_steps:
+            task = progress.add_task(title, total=total_steps, completed=step, info="")
+            while step < total_steps:
                 action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
                 discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
                 results = envs.step([agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)])
                 done_envs = []
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
-                    if step >= cfg.train.total_steps:
+                    if step >= total_steps:
                         break  # the last step's other engines: their transitions would overshoot the budget
                     add_transition[i](obs[i][..., -1], int(discrete[i]), continuous[i], reward, terminated, truncated,
                                next_obs[..., -1])
@@ -367,14 +372,14 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                                   **{"return": episode_return[i]}, kills=info["kills"], length=episode_length[i])
                         recent_returns.append(episode_return[i])
                         recent_kills.append(info["kills"])
-                        obs[i] = envs.envs[i].reset(seed=cfg.seed + next_episode_seed)[0]
+                        obs[i] = envs.envs[i].reset(seed=base_seed + next_episode_seed)[0]
                         done_envs.append((i, next_episode_seed))
                         next_episode_seed += 1
                         episode_return[i], episode_length[i] = 0.0, 0
-                    if update_due(step, cfg.train.learning_starts, cfg.train.train_freq, buffer):
-                        metrics = learner.update(buffer.sample(cfg.train.batch_size))
+                    if update_due(step, learning_starts, train_freq, buffer):
+                        metrics = learner.update(buffer.sample(batch_size))
                         updates += 1  # counted here: reading learner.state.step would wait for the update
-                        if updates % cfg.train.log_every_updates == 0:
+                        if updates % log_every_updates == 0:
                             now = time.perf_counter()
                             rate = (step - rate_step) / max(now - rate_time, 1e-9)
                             rate_step, rate_time = step, now
@@ -386,7 +391,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                             progress.update(task, info=line)
                             if not sys.stdout.isatty():
                                 print(line, flush=True)
-                    if step % cfg.checkpoint.every_steps == 0:
+                    if step % checkpoint_every == 0:
                         save(step)
                 for i, seed in done_envs:  # a fresh noise process for each new episode
                     noise_state = jax.tree.map(lambda all_, new: all_.at[i].set(new), noise_state, new_noise(seed))

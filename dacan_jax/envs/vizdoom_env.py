@@ -13,6 +13,7 @@ positive ``TURN_LEFT_RIGHT_DELTA`` turns right, which *decreases* the ``ANGLE`` 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import weakref
 from typing import Any, Sequence
@@ -296,11 +297,13 @@ class HybridDoomEnv(gym.Env):
         continuous = np.asarray(continuous, dtype=np.float64)
         if continuous.shape != (self.num_continuous,):
             raise ValueError(f"continuous action has shape {continuous.shape}; expected ({self.num_continuous},)")
-        if not np.all(np.isfinite(continuous)):
-            raise ValueError(f"continuous action {continuous.tolist()} is not finite")
-        if np.any(np.abs(continuous) > 1.0 + 1e-6):
-            raise ValueError(f"continuous action {continuous.tolist()} is outside [-1, 1]")
-        return int(discrete), np.clip(continuous, -1.0, 1.0)
+        # Checked as Python floats: NumPy's calls on an array this small cost 10 us a step, these 2.
+        values = continuous.tolist()
+        if not all(map(math.isfinite, values)):
+            raise ValueError(f"continuous action {values} is not finite")
+        if any(abs(v) > 1.0 + 1e-6 for v in values):
+            raise ValueError(f"continuous action {values} is outside [-1, 1]")
+        return int(discrete), np.array([min(1.0, max(-1.0, v)) for v in values])
 
     def _observe_frame(self) -> np.ndarray:
         state = self.game.get_state()
