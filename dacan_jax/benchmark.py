@@ -164,11 +164,14 @@ def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_cen
     state = agent.init(jax.random.key(0))
     obs, _ = env.reset(seed=1)
     noise_state = agent.init_noise(jax.random.key(2))
+    # The keys made before the clock starts: an eager PRNG call costs 60 us, and the trainer makes its
+    # keys inside its jitted act.
+    keys = list(jax.random.split(jax.random.key(3), 2 * steps))
     for step in range(2 * steps):  # the first half warms up (compiles act, fills the buffer)
         if step == steps:
             start = time.perf_counter()
         obs, _, terminated, truncated, _, noise_state = act_and_store(agent, state, env, buffer, obs, noise_state,
-                                                                      jax.random.key(step))
+                                                                      keys[step])
         if terminated or truncated:
             obs, _ = env.reset()
     act_ms = 1e3 * (time.perf_counter() - start) / steps
@@ -310,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
     request_acting_device()  # before JAX starts: the overlap measurements act on a second CPU device
     parser = argparse.ArgumentParser(description="Benchmark dacan_jax's hot path; every number from this process")
     parser.add_argument("--quick", action="store_true", help="fewer iterations (about two minutes)")
-    parser.add_argument("--smoke", action="store_true", help="one iteration of everything: every field, no usable numbers (tests)")
+    parser.add_argument("--smoke", action="store_true", help="--quick's rows, one iteration each: every field, no usable numbers (tests)")
     parser.add_argument("--json", default=None, help="write the results to this path")
     parser.add_argument("--num-envs", default="1,2,4,8", help="engine counts for the trainer's steps/s (comma list)")
     parser.add_argument("--trainer-steps", type=int, default=None, help="agent steps per trainer measurement")
@@ -333,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
     results = {"device": str(jax.devices()[0])}
-    cases = [case for case in AGENTS if case.quick] if args.quick else AGENTS
+    cases = [case for case in AGENTS if case.quick] if args.quick or args.smoke else AGENTS
     results["update_step"], ceilings = bench_update_steps(cases, rounds, iters)
     peak, bandwidth = ceilings["matmul_2048_gflops"], ceilings["memory_gbytes_per_s"]
     results["matmul_peak"] = {"size": 2048, "gflops": peak}
