@@ -91,7 +91,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
         raise UsageError(f"checkpoint={step} is not in {run_dir / 'checkpoints'}; valid: {', '.join(map(str, steps))}")
     cfg = load_config(run_dir)
     agent = make(cfg.agent.name, doom_spec(config_lib.to_env_config(cfg.env, cfg.seed)), config_lib.to_agent_config(cfg.agent))
-    template = agent.init(jax.random.key(0))
+    template = jax.jit(agent.init)(jax.random.key(0))  # one program: faster than op by op (train.py)
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
     try:
         state, meta = checkpointer.restore(template, buffer=None, step=step)

@@ -266,7 +266,9 @@ def train(cfg, run_dir: Path) -> int:
                             agent.action_spec.num_continuous, seed=cfg.seed)
     envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
     try:
-        state = agent.init(jax.random.key(cfg.seed))
+        # Compiled as one program: the same bits as op-by-op init (tested), 3.5 s less startup
+        # (an 8-step run 9.1-9.9 s against 12.2-13.9, three runs each, alternating).
+        state = jax.jit(agent.init)(jax.random.key(cfg.seed))
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:
             try:

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dacan_jax.agents import DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.agents.action_maps import ButtonMapping, TurnTable
 from dacan_jax.agents.ddpg import ddpg_td_target, deterministic_policy_loss, squared_td_loss
 from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
@@ -155,6 +155,12 @@ def test_update_step_keeps_shapes_and_dtypes_and_jit_equals_no_jit(name):
     # The online networks moved.
     moved = jax.tree.map(lambda a, b: bool(jnp.any(a != b)), new_state.params.online, state.params.online)
     assert all(jax.tree.leaves(moved))
+
+
+def test_the_trainers_jitted_init_has_the_bits_of_the_eager_one():
+    agent = make("dacan", CORRIDOR, DacanConfig(**AC_SMALL))  # train.py and evaluate.py jit agent.init
+    unwrap = lambda x: jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
+    chex.assert_trees_all_equal(*(jax.tree.map(unwrap, init(jax.random.key(3))) for init in (jax.jit(agent.init), agent.init)))
 
 
 def test_ddqn_target_is_a_hard_copy_every_period():

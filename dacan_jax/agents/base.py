@@ -185,9 +185,7 @@ def jit(fn: Callable, **kwargs) -> Callable:
 def make_agent(name: str, config: Any, networks: Any, init, init_noise, act, update_step, action_spec: ActionSpec,
                to_env_action=identity_env_action) -> Agent:
     """The :class:`Agent` of pure ``act`` and ``update_step``: both jitted (:func:`jit`), the training
-    state donated. ``init`` is jitted too, with the same bits as eager: compiled as one program it builds
-    DACAN's state in 2.6 s of a fresh process against 6.5 s op by op, and an 8-step run of the
-    trainer's command takes 9.1-9.9 s against 12.2-13.9 (three runs each, alternating)."""
-    return Agent(name=name, config=config, networks=networks, init=jax.jit(init), init_noise=init_noise, act=jit(act),
+    state donated."""
+    return Agent(name=name, config=config, networks=networks, init=init, init_noise=init_noise, act=jit(act),
                  update_step=jit(update_step, donate_argnums=0), pure_act=act, pure_update_step=update_step,
                  action_spec=action_spec, to_env_action=to_env_action)
