@@ -308,8 +308,8 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     updates = int(state.step)
     noise_key = learner.place(jax.random.key(cfg.seed + 2))  # fold_in runs where act runs
     n = len(envs)
-    # The loop's settings as plain ints: an OmegaConf attribute read costs tens of microseconds, and
-    # the reads in the loop were 8% of a py-spy profile of training (README, Speed and memory).
+    # The loop's settings as plain ints: an OmegaConf attribute read costs 20 us, and the reads in the
+    # loop were 8% of a py-spy profile of training; steps/s did not move measurably (README, Speed and memory).
     total_steps, base_seed = int(cfg.train.total_steps), int(cfg.seed)
     learning_starts, train_freq, batch_size = int(cfg.train.learning_starts), int(cfg.train.train_freq), int(cfg.train.batch_size)
     log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
