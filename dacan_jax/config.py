@@ -8,6 +8,7 @@ into the frozen dataclasses the library takes.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 import typing
 from typing import Any, List, Optional
@@ -36,6 +37,9 @@ class EnvConf:
     discretised_turn_step: Optional[float] = None  # or every multiple of this step (defend_the_center: 0.1)
     turn_combine: str = "union"
     num_envs: int = 1  # engines stepped together, one batched act per step (threads)
+    render_hud: bool = False  # the status bar (health, ammo) in the frames
+    # Rewards are multiplied by this before they reach the replay buffer; returns are reported raw.
+    reward_scale: float = 1.0
 
 
 @dataclass
@@ -108,8 +112,11 @@ def register() -> None:
         store.store(group="agent", name=f"{name}_schema", node=schema)
 
 
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale")  # the trainer's, not the engine's
+
+
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
-    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf) if f.name != "num_envs"}
+    fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf) if f.name not in HOST_ONLY_ENV_FIELDS}
     for name in ("discrete_actions", "discretised_turns"):
         fields[name] = None if fields[name] is None else tuple(fields[name])
     return DoomEnvConfig(seed=seed, **fields)
@@ -147,6 +154,8 @@ def validate(cfg: Config) -> None:
     if b.capacity // cfg.env.num_envs < cfg.env.frame_stack + 2:
         raise ValueError(f"buffer.capacity={b.capacity} is too small for env.num_envs={cfg.env.num_envs}: each engine's "
                          f"buffer needs >= frame_stack + 2 = {cfg.env.frame_stack + 2} slots")
+    if not (math.isfinite(cfg.env.reward_scale) and cfg.env.reward_scale > 0):
+        raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_env_config(cfg.env, cfg.seed).validate()

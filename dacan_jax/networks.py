@@ -9,6 +9,12 @@
 - ``DiscreteActor``: logits over the k discrete actions; the policy is their softmax.
 - ``ContinuousActor``: one tanh output in [-1, 1]; n of them are stacked and vmapped.
 
+``HybridNetworks(critic_trunk=W)`` replaces the actor-to-critic layer by DrQ-v2's critic
+(Yarats et al. 2021): the features go through a trunk Linear(W) -> LayerNorm -> tanh before the
+continuous actions join, then two hidden ReLU layers of ``actor_to_critic`` units. With
+``critic_heads=2`` the critic has two such heads on one base network (clipped double Q, TD3); the
+head functions then return a leading head axis.
+
 With ``shared_torso`` the actors are heads on the critic's base features, with a stop-gradient so
 only the critic's TD loss shapes the features (as in SAC-AE / DrQ, Yarats et al.). Without it each
 actor has a base network of its own. :class:`HybridNetworks` hides that choice from the losses.
@@ -128,6 +134,48 @@ class Critic(nn.Module):
         return self.q_from_features(self.features(obs), continuous_actions)
 
 
+class CriticHead(nn.Module):
+    """What follows the base network in a critic, as two steps that losses can share:
+    ``project(features)`` (the state's half) and ``q(projected, actions)`` (one Q per discrete action).
+
+    ``trunk = 0``: the paper's actor-to-critic layer (:class:`ActorToCritic`) and a linear Q layer.
+    ``trunk = W``: DrQ-v2's critic, tanh(LayerNorm(features W_t^T)) of width W, concatenated with
+    the actions, two ReLU layers of ``width`` and the linear Q layer. The trunk gives the continuous
+    actions n of W + n inputs where the paper's layer gives them n of 1568 + n."""
+
+    num_discrete: int
+    num_actions: int
+    num_features: int
+    width: int
+    trunk: int = 0
+
+    def setup(self):
+        if self.trunk:
+            self.trunk_layer = Dense(self.trunk)
+            self.trunk_norm = nn.LayerNorm()
+            self.hidden = [Dense(self.width), Dense(self.width)]
+        else:
+            self.actor_to_critic_layer = ActorToCritic(self.width, self.num_features, self.num_actions)
+        self.q_layer = Dense(self.num_discrete)
+
+    def project(self, features: jax.Array) -> jax.Array:
+        if self.trunk:
+            return jnp.tanh(self.trunk_norm(self.trunk_layer(features)))
+        return self.actor_to_critic_layer.project(features)
+
+    def q(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
+        if self.trunk:
+            x = jnp.concatenate([projected, actions.astype(projected.dtype)], axis=-1)
+            for layer in self.hidden:
+                x = nn.relu(layer(x))
+        else:
+            x = self.actor_to_critic_layer(projected, actions)
+        return self.q_layer(x)
+
+    def __call__(self, features: jax.Array, actions: jax.Array) -> jax.Array:
+        return self.q(self.project(features), actions)
+
+
 class DiscreteActor(nn.Module):
     num_discrete: int
     with_torso: bool
@@ -166,10 +214,37 @@ class HybridNetworks:
     shared_torso: bool = True
     torso_features: int = 1568
     actor_to_critic: int = 1568
+    critic_trunk: int = 0  # 0: the paper's actor-to-critic layer; W: DrQ-v2's trunk of width W
+    critic_heads: int = 1  # 2: clipped double Q
+
+    @property
+    def head_axis(self) -> bool:
+        """Whether the critic is a base network and stacked heads, whose Q values carry a leading head
+        axis (H, B, k); else it is the paper's :class:`Critic` (one flax module) and they are (B, k)."""
+        return self.critic_trunk > 0 or self.critic_heads > 1
 
     @property
     def critic(self) -> Critic:
         return Critic(self.num_discrete, self.num_continuous, self.torso_features, self.actor_to_critic)
+
+    @property
+    def torso(self) -> BaseNetwork:
+        return BaseNetwork(self.torso_features)
+
+    @property
+    def critic_head(self) -> CriticHead:
+        return CriticHead(self.num_discrete, self.num_continuous, self.torso_features, self.actor_to_critic,
+                          self.critic_trunk)
+
+    def init_critic(self, key: jax.Array, obs: jax.Array, actions: jax.Array):
+        if not self.head_axis:
+            return self.critic.init(key, obs, actions)
+        k_torso, k_heads = jax.random.split(key)
+        torso = self.torso.init(k_torso, obs)
+        features = self.torso.apply(torso, obs)
+        heads = jax.vmap(self.critic_head.init, in_axes=(0, None, None))(
+            jax.random.split(k_heads, self.critic_heads), features, actions)
+        return {"torso": torso, "heads": heads}
 
     @property
     def discrete_actor(self) -> DiscreteActor:
@@ -183,8 +258,8 @@ class HybridNetworks:
         k_critic, k_discrete, k_continuous = jax.random.split(key, 3)
         obs = jnp.zeros((1, *obs_shape), jnp.uint8)
         actions = jnp.zeros((1, self.num_continuous), jnp.float32)
-        critic = self.critic.init(k_critic, obs, actions)
-        actor_input = self.critic.apply(critic, obs, method=Critic.features) if self.shared_torso else obs
+        critic = self.init_critic(k_critic, obs, actions)
+        actor_input = self.features(critic, obs) if self.shared_torso else obs
         discrete = self.discrete_actor.init(k_discrete, actor_input)
         # One init per continuous actor, vmapped: every leaf gets a leading axis of size n.
         continuous = jax.vmap(self.continuous_actor.init, in_axes=(0, None))(
@@ -193,18 +268,28 @@ class HybridNetworks:
         return HybridParams(critic, discrete, continuous)
 
     def features(self, critic_params, obs: jax.Array) -> jax.Array:
+        if self.head_axis:
+            return self.torso.apply(critic_params["torso"], obs)
         return self.critic.apply(critic_params, obs, method=Critic.features)
 
     def q_values(self, critic_params, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
-        """(B, k) Q values from the critic's base features and (B, n) continuous actions."""
-        return self.critic.apply(critic_params, features, continuous_actions, method=Critic.q_from_features)
+        """(B, k) Q values from the critic's base features and (B, n) continuous actions ((H, B, k) with
+        :attr:`head_axis`)."""
+        return self.q_from_projection(critic_params, self.project(critic_params, features), continuous_actions)
 
     def project(self, critic_params, features: jax.Array) -> jax.Array:
-        """(B, width): the state's half of the actor-to-critic layer, shared by every ``q_from_projection``."""
+        """(B, width): the state's half of the critic head, shared by every ``q_from_projection``
+        ((H, B, width) with :attr:`head_axis`)."""
+        if self.head_axis:
+            return jax.vmap(lambda p: self.critic_head.apply(p, features, method=CriticHead.project))(critic_params["heads"])
         return self.critic.apply(critic_params, features, method=Critic.project)
 
     def q_from_projection(self, critic_params, projected: jax.Array, continuous_actions: jax.Array) -> jax.Array:
-        """(B, k) Q values from ``project(features)`` and (B, n) continuous actions."""
+        """(B, k) Q values from ``project(features)`` and (B, n) continuous actions ((H, B, k) with
+        :attr:`head_axis`)."""
+        if self.head_axis:
+            return jax.vmap(lambda p, x: self.critic_head.apply(p, x, continuous_actions, method=CriticHead.q))(
+                critic_params["heads"], projected)
         return self.critic.apply(critic_params, projected, continuous_actions, method=Critic.q_from_projection)
 
     def actor_input(self, features: jax.Array, obs: jax.Array) -> jax.Array:

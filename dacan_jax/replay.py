@@ -7,6 +7,13 @@ before it are replaced by the episode's first frame, as the environment pads its
 When an episode ends, its final observation takes one extra slot that holds no transition, so a
 slot costs one 80x80 frame plus a few bytes (about 6.4 KB) instead of the ~51 KB of storing
 ``obs`` and ``next_obs`` stacks.
+
+With ``n_step = N > 1`` a sampled transition is the N-step one (Sutton and Barto, section 7.1; as
+Dopamine's replay computes it): ``reward`` = sum_{j<k} gamma^j r_{t+j}, ``next_obs`` = s_{t+k} and
+``discount`` = gamma^k, where k <= N stops early at the episode's end (a termination, a truncation,
+or a run cut by a resume). ``terminated`` is that of step t+k-1, so a terminal inside the window
+ends the bootstrap; a truncation bootstraps from its final frame with gamma^k. Nothing more is
+stored: the window is read from the slots that follow t.
 """
 
 from __future__ import annotations
@@ -23,6 +30,9 @@ class Batch(NamedTuple):
     reward: np.ndarray  # (B,) float32
     terminated: np.ndarray  # (B,) float32: 1 where s_{t+1} is terminal (no bootstrap)
     next_obs: np.ndarray  # (B, H, W, S) uint8
+    # (B,) float32 gamma^k for an n-step batch (k steps to ``next_obs``); None for one-step batches,
+    # whose targets use the agent's gamma (see ``agents.base.bootstrap_discount``).
+    discount: np.ndarray | None = None
 
 
 class ReplayBuffer:
@@ -30,9 +40,11 @@ class ReplayBuffer:
 
     ``add`` takes one transition with the newest frames of ``obs`` and ``next_obs``; the buffer
     decides what to store. Sampling draws from its own seeded ``np.random.Generator``.
+    ``n_step`` and ``gamma`` (the agent's) make the sampled transitions n-step ones (module docstring).
     """
 
-    def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0):
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0,
+                 n_step: int = 1, gamma: float = 0.99):
         if not isinstance(capacity, (int, np.integer)) or capacity < frame_stack + 2:
             raise ValueError(f"capacity={capacity!r}; it must be an integer >= frame_stack + 2 = {frame_stack + 2}")
         if frame_stack < 1:
@@ -41,6 +53,12 @@ class ReplayBuffer:
         self.frame_shape = tuple(frame_shape)
         self.frame_stack = int(frame_stack)
         self.num_continuous = int(num_continuous)
+        if not isinstance(n_step, (int, np.integer)) or n_step < 1:
+            raise ValueError(f"n_step={n_step!r}; it must be an integer >= 1")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma={gamma!r}; it must lie in [0, 1]")
+        self.n_step = int(n_step)
+        self.gamma = float(gamma)
         self.rng = np.random.default_rng(seed)
 
         c = self.capacity
@@ -150,14 +168,44 @@ class ReplayBuffer:
         slots = absolute % self.capacity
         # s_{t+1} belongs to the same episode as s_t, so both pad with that episode's first frame.
         start = self.episode_start[slots]
+        if self.n_step == 1:
+            return Batch(
+                obs=self._stack(absolute, start),
+                action_discrete=self.action_discrete[slots],
+                action_continuous=self.action_continuous[slots],
+                reward=self.reward[slots],
+                terminated=self.terminated[slots].astype(np.float32),
+                next_obs=self._stack(absolute + 1, start),
+            )
+        reward, terminated, steps = self._n_step_window(absolute, start)
         return Batch(
             obs=self._stack(absolute, start),
             action_discrete=self.action_discrete[slots],
             action_continuous=self.action_continuous[slots],
-            reward=self.reward[slots],
-            terminated=self.terminated[slots].astype(np.float32),
-            next_obs=self._stack(absolute + 1, start),
+            reward=reward,
+            terminated=terminated,
+            next_obs=self._stack(absolute + steps, start),
+            discount=(self.gamma ** steps).astype(np.float32),
         )
+
+    def _n_step_window(self, absolute: np.ndarray, start: np.ndarray):
+        """(discounted reward sum, terminated, k) of the n-step windows starting at ``absolute``."""
+        reward = self.reward[absolute % self.capacity].astype(np.float64)
+        terminated = self.terminated[absolute % self.capacity].copy()
+        steps = np.ones(absolute.shape, dtype=np.int64)
+        newest = self.total - 1  # a transition at slot u is complete once slot u + 1 is written: u < newest
+        # The window goes on at slot u = t + j while the previous step did not end the episode (its next
+        # slot holds a transition of the same episode) and u's own next slot is written.
+        going = ~terminated
+        for j in range(1, self.n_step):
+            u = absolute + j
+            slot = u % self.capacity
+            going &= (u < newest) & self.has_transition[slot] & (self.episode_start[slot] == start)
+            reward = np.where(going, reward + self.gamma**j * self.reward[slot], reward)
+            terminated = np.where(going, self.terminated[slot], terminated)
+            steps = np.where(going, j + 1, steps)
+            going &= ~self.terminated[slot]
+        return reward.astype(np.float32), terminated.astype(np.float32), steps
 
     # -- checkpointing ----------------------------------------------------------------------------
 
@@ -197,11 +245,12 @@ class ReplayPool:
     """
 
     def __init__(self, num_envs: int, capacity: int, frame_shape: tuple[int, int], frame_stack: int,
-                 num_continuous: int, seed: int = 0):
+                 num_continuous: int, seed: int = 0, n_step: int = 1, gamma: float = 0.99):
         if num_envs < 1 or capacity // num_envs < frame_stack + 2:
             raise ValueError(f"capacity={capacity} over num_envs={num_envs} leaves {capacity // max(num_envs, 1)} "
                              f"slots per environment; each needs >= frame_stack + 2 = {frame_stack + 2}")
-        self.buffers = [ReplayBuffer(capacity // num_envs, frame_shape, frame_stack, num_continuous, seed=seed + 1 + i)
+        self.buffers = [ReplayBuffer(capacity // num_envs, frame_shape, frame_stack, num_continuous, seed=seed + 1 + i,
+                                     n_step=n_step, gamma=gamma)
                         for i in range(num_envs)]
         self.capacity = sum(b.capacity for b in self.buffers)
         self.rng = np.random.default_rng(seed)
@@ -230,7 +279,7 @@ class ReplayPool:
         stored = np.array([min(b.total, b.capacity) for b in ready], dtype=np.float64)  # O(1) weights
         counts = self.rng.multinomial(batch_size, stored / stored.sum())
         parts = [b.sample(int(c)) for b, c in zip(ready, counts) if c]
-        return Batch(*(np.concatenate(field) for field in zip(*parts)))
+        return Batch(*(None if field[0] is None else np.concatenate(field) for field in zip(*parts)))
 
     def state_dict(self) -> dict:
         states = [b.state_dict() for b in self.buffers]

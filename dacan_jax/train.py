@@ -31,10 +31,81 @@ CSV_FIELDS = (
     "kind", "step", "wall_time", "episode", "return", "kills", "length", "updates", "critic_loss",
     "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean", "advantage_mean", "entropy",
     "epsilon", "alpha_discrete", "alpha_continuous", "steps_per_s",
+    # added later: a metrics.csv of an earlier run gains these columns when it is resumed
+    "ammo", "health", "td_target_mean", "continuous_abs_mean", "continuous_saturated_frac", "q_overestimation",
+    "observed_return_mean",
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",
-                  "advantage_mean", "entropy", "epsilon", "alpha_discrete", "alpha_continuous")
+                  "td_target_mean", "advantage_mean", "entropy", "epsilon", "alpha_discrete", "alpha_continuous")
+SATURATED = 0.99  # |a_c| above this counts as saturated (continuous_saturated_frac)
+OVERESTIMATION_EPISODES, OVERESTIMATION_BATCH = 10, 256
+
+
+class Diagnostics:
+    """Host-side numbers of the acting policy and the critic, logged on ``train`` rows.
+
+    - ``continuous_abs_mean`` and ``continuous_saturated_frac``: mean |a_c| and the fraction of
+      |a_c| > 0.99 among the continuous actions executed since the last row;
+    - ``q_overestimation``: mean Q(s_t, a_t) of the online critic over mean G_t, the discounted
+      return (the agent's gamma, rewards as stored, so scaled) actually observed from s_t, over the
+      steps of the last 10 completed episodes (256 of them, drawn with their own Generator);
+      ``observed_return_mean`` is that mean G_t. A timeout's G_t lacks its tail: slightly high then.
+    """
+
+    def __init__(self, agent, buffers, gamma: float, seed: int):
+        self.agent, self.buffers, self.gamma = agent, buffers, gamma
+        self.episodes = collections.deque(maxlen=OVERESTIMATION_EPISODES)  # (buffer, first, last) absolute
+        self.rng = np.random.default_rng([seed, 0x0D1A6])
+        self.abs_sum, self.saturated, self.count = 0.0, 0, 0
+
+    def on_action(self, continuous: np.ndarray) -> None:
+        magnitude = np.abs(continuous)
+        self.abs_sum += float(magnitude.sum())
+        self.saturated += int((magnitude > SATURATED).sum())
+        self.count += magnitude.size
+
+    def on_episode_end(self, env_index: int) -> None:
+        buffer = self.buffers[env_index]
+        last = buffer.total - 2  # the episode's final frame took slot total - 1
+        self.episodes.append((env_index, int(buffer.episode_start[last % buffer.capacity]), last))
+
+    def row(self, state) -> dict:
+        values = {}
+        if self.count:
+            values["continuous_abs_mean"] = self.abs_sum / self.count
+            values["continuous_saturated_frac"] = self.saturated / self.count
+        self.abs_sum, self.saturated, self.count = 0.0, 0, 0
+        if self.agent.q_taken is None or not self.episodes:
+            return values
+        indices, returns = [], []
+        for env_index, first, last in self.episodes:
+            buffer = self.buffers[env_index]
+            if first < buffer.total - buffer.capacity + buffer.frame_stack:
+                continue  # overwritten since
+            rewards = buffer.reward[np.arange(first, last + 1) % buffer.capacity].astype(np.float64)
+            g = np.zeros_like(rewards)
+            running = 0.0
+            for t in range(len(rewards) - 1, -1, -1):
+                running = rewards[t] + self.gamma * running
+                g[t] = running
+            indices.append((env_index, np.arange(first, last + 1)))
+            returns.append(g)
+        if not indices:
+            return values
+        flat = [(e, a) for e, arr in indices for a in arr]
+        g_all = np.concatenate(returns)
+        pick = self.rng.integers(0, len(flat), OVERESTIMATION_BATCH)  # a fixed size: one compiled q_taken
+        from dacan_jax.replay import Batch
+
+        parts = [self.buffers[flat[i][0]].gather(np.array([flat[i][1]])) for i in pick]
+        batch = Batch(*(None if f[0] is None else np.concatenate(f) for f in zip(*parts)))
+        batch = batch._replace(discount=None)
+        q = float(np.mean(np.asarray(self.agent.q_taken(state, batch))))
+        g = float(np.mean(g_all[pick]))
+        values["observed_return_mean"] = g
+        values["q_overestimation"] = q / g if abs(g) > 1e-6 else float("nan")
+        return values
 
 
 class UsageError(Exception):
@@ -123,11 +194,13 @@ class MetricsLog:
         if not new:
             with open(path, newline="") as f:
                 rows = list(csv.DictReader(f))
+        if not new and rows and set(rows[0]) != set(CSV_FIELDS):
+            resume_step = resume_step if resume_step is not None else max(int(r["step"]) for r in rows)
         if resume_step is not None and not new:
             rows = [row for row in rows if int(row["step"]) <= resume_step]
             tmp = path.with_suffix(".csv.tmp")
             with open(tmp, "w", newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+                writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, restval="")
                 writer.writeheader()
                 writer.writerows(rows)
             os.replace(tmp, path)  # atomic: a crash here leaves the old file whole
@@ -255,15 +328,18 @@ def train(cfg, run_dir: Path) -> int:
         print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
 
     env_config = config_lib.to_env_config(cfg.env, cfg.seed)
-    agent = make(cfg.agent.name, doom_spec(env_config), config_lib.to_agent_config(cfg.agent))  # before the engine
+    agent_config = config_lib.to_agent_config(cfg.agent)
+    agent = make(cfg.agent.name, doom_spec(env_config), agent_config)  # before the engine
     num_envs = cfg.env.num_envs
     frame_shape = (env_config.frame_height, env_config.frame_width)
+    # The buffer forms n-step transitions with the agent's own gamma.
+    n_step = {"n_step": getattr(agent_config, "n_step", 1), "gamma": getattr(agent_config, "gamma", 0.99)}
     if num_envs == 1:
         buffer = ReplayBuffer(cfg.buffer.capacity, frame_shape, env_config.frame_stack, agent.action_spec.num_continuous,
-                              seed=cfg.seed)
+                              seed=cfg.seed, **n_step)
     else:
         buffer = ReplayPool(num_envs, cfg.buffer.capacity, frame_shape, env_config.frame_stack,
-                            agent.action_spec.num_continuous, seed=cfg.seed)
+                            agent.action_spec.num_continuous, seed=cfg.seed, **n_step)
     envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
     try:
         # Compiled as one program: the same bits as op-by-op init (tested), 3.5 s less startup
@@ -313,6 +389,9 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     total_steps, base_seed = int(cfg.train.total_steps), int(cfg.seed)
     learning_starts, train_freq, batch_size = int(cfg.train.learning_starts), int(cfg.train.train_freq), int(cfg.train.batch_size)
     log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
+    reward_scale = float(cfg.env.reward_scale)
+    diagnostics = Diagnostics(agent, [buffer] if n == 1 else buffer.buffers,
+                              float(getattr(agent.config, "gamma", 0.99)), base_seed)
 
     @jit
     def act(state, obs, noise_state, step):
@@ -358,12 +437,14 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                 action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
                 discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
                 results = envs.step([agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)])
+                if continuous.size:
+                    diagnostics.on_action(continuous)
                 done_envs = []
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
                     if step >= total_steps:
                         break  # the last step's other engines: their transitions would overshoot the budget
-                    add_transition[i](obs[i][..., -1], int(discrete[i]), continuous[i], reward, terminated, truncated,
-                               next_obs[..., -1])
+                    add_transition[i](obs[i][..., -1], int(discrete[i]), continuous[i], reward * reward_scale,
+                                      terminated, truncated, next_obs[..., -1])
                     step += 1
                     obs[i] = next_obs
                     episode_return[i] += reward
@@ -371,7 +452,9 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                     if terminated or truncated:
                         episodes += 1
                         log.write(kind="episode", step=step, wall_time=wall(), episode=episodes,
-                                  **{"return": episode_return[i]}, kills=info["kills"], length=episode_length[i])
+                                  **{"return": episode_return[i]}, kills=info["kills"], length=episode_length[i],
+                                  ammo=info.get("ammo"), health=info.get("health"))
+                        diagnostics.on_episode_end(i)
                         recent_returns.append(episode_return[i])
                         recent_kills.append(info["kills"])
                         obs[i] = envs.envs[i].reset(seed=base_seed + next_episode_seed)[0]
@@ -386,6 +469,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                             rate = (step - rate_step) / max(now - rate_time, 1e-9)
                             rate_step, rate_time = step, now
                             values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
+                            values.update(diagnostics.row(learner.state))
                             log.write(kind="train", step=step, wall_time=wall(), updates=updates,
                                       steps_per_s=rate, **values)
                             line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "

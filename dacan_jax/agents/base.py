@@ -47,6 +47,7 @@ class Agent(NamedTuple):
     - ``pure_act`` and ``pure_update_step``: the same functions before ``jax.jit``, for tests and for
       composing inside a jit of your own (``act`` and ``update_step`` carry XLA compiler options on
       the CPU, see :func:`jit`, and JAX accepts those on a top-level jit only).
+    - ``q_taken(state, batch)``: Q at the batch's stored actions, for diagnostics (None if no critic).
     - ``action_spec``: the shape of the agent's own action (what the replay buffer stores), and
       ``to_env_action(discrete, continuous) -> (a_d, a_c)`` maps it, on the host, to the hybrid
       environment's action: the identity for DACAN, a table of discretised turns for DDQN, the
@@ -64,6 +65,9 @@ class Agent(NamedTuple):
     pure_update_step: Callable[[Any, Any], tuple[Any, dict]]
     action_spec: ActionSpec
     to_env_action: Callable[[int, np.ndarray], tuple[int, np.ndarray]] = identity_env_action
+    # ``q_taken(state, batch) -> (B,)``, jitted: the online critic's Q at the stored actions (the
+    # minimum over twin critics), for the trainer's over-estimation diagnostic; None where there is none.
+    q_taken: Callable[[Any, Any], jax.Array] | None = None
 
 
 def polyak(online: T, target: T, tau: float) -> T:
@@ -137,8 +141,16 @@ def validate_common(config) -> None:
     for name in sorted(f for f in fields if f.endswith("learning_rate")):
         if not getattr(config, name) > 0:
             raise ValueError(f"{name}={getattr(config, name)!r}; it must be > 0")
+    if "n_step" in fields and (not isinstance(config.n_step, int) or config.n_step < 1):
+        raise ValueError(f"n_step={config.n_step!r}; it must be an integer >= 1")
     if "max_grad_norm" in fields and config.max_grad_norm is not None and not config.max_grad_norm > 0:
         raise ValueError(f"max_grad_norm={config.max_grad_norm!r}; it must be > 0 or None")
+
+
+def bootstrap_discount(batch, gamma: float):
+    """The factor of the bootstrapped value in a TD target: gamma for a one-step batch, the batch's
+    gamma^k per transition for an n-step one (``replay.Batch.discount``)."""
+    return gamma if batch.discount is None else batch.discount
 
 
 def entropy(logits: jax.Array) -> jax.Array:
@@ -147,10 +159,49 @@ def entropy(logits: jax.Array) -> jax.Array:
     return -jnp.sum(jnp.exp(log_probs) * log_probs, axis=-1)
 
 
-def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Array, explore) -> tuple[jax.Array, object]:
-    """a_c = mu_c(s) + N while exploring (mu_c(s) when not), clipped to [-1, 1]; the noise's next state."""
+def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Array, explore,
+                       scale=1.0) -> tuple[jax.Array, object]:
+    """a_c = mu_c(s) + scale N while exploring (mu_c(s) when not), clipped to [-1, 1]; the noise's next state."""
     perturbation, noise_state = noise.sample(noise_state, key)
-    return jnp.clip(mean_action + jnp.where(explore, perturbation, 0.0), -1.0, 1.0), noise_state
+    return jnp.clip(mean_action + jnp.where(explore, scale * perturbation, 0.0), -1.0, 1.0), noise_state
+
+
+def linear_schedule(step: jax.Array, start: float, end: float, duration: int) -> jax.Array:
+    """``start`` at step 0, linearly to ``end`` at ``duration``, then ``end``; ``start`` when duration is 0."""
+    if duration <= 0:
+        return jnp.asarray(start, jnp.float32)
+    fraction = jnp.clip(step.astype(jnp.float32) / duration, 0.0, 1.0)
+    return start + fraction * (end - start)
+
+
+AUGMENTATIONS = ("none", "shift")
+SHIFT_PAD = 4  # DrQ's pad for 84x84 frames (Kostrikov, Yarats and Fergus 2020)
+
+
+def validate_augmentation(name: str) -> None:
+    if name not in AUGMENTATIONS:
+        raise ValueError(f"augmentation={name!r}; valid: {', '.join(AUGMENTATIONS)}")
+
+
+def random_shift(key: jax.Array, obs: jax.Array, pad: int = SHIFT_PAD) -> jax.Array:
+    """DrQ's random shift: each (H, W, S) frame stack of the batch padded by ``pad`` pixels (edge
+    replicated) and cropped back to (H, W) at a random offset in [0, 2 pad]^2 of its own; same dtype."""
+    batch, height, width, _ = obs.shape
+    padded = jnp.pad(obs, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+    offsets = jax.random.randint(key, (batch, 2), 0, 2 * pad + 1)
+
+    def crop(frame, offset):
+        return jax.lax.dynamic_slice(frame, (offset[0], offset[1], 0), (height, width, frame.shape[-1]))
+
+    return jax.vmap(crop)(padded, offsets)
+
+
+def augment_batch(name: str, key: jax.Array, batch):
+    """The batch with ``obs`` and ``next_obs`` augmented (independent shifts), or unchanged for "none"."""
+    if name == "none":
+        return batch
+    k_obs, k_next = jax.random.split(key)
+    return batch._replace(obs=random_shift(k_obs, batch.obs), next_obs=random_shift(k_next, batch.next_obs))
 
 
 # XLA:CPU gives dots, convolutions, reductions and elementwise ops to YNNPACK by default. On these
@@ -183,9 +234,10 @@ def jit(fn: Callable, **kwargs) -> Callable:
 
 
 def make_agent(name: str, config: Any, networks: Any, init, init_noise, act, update_step, action_spec: ActionSpec,
-               to_env_action=identity_env_action) -> Agent:
+               to_env_action=identity_env_action, q_taken=None) -> Agent:
     """The :class:`Agent` of pure ``act`` and ``update_step``: both jitted (:func:`jit`), the training
     state donated."""
     return Agent(name=name, config=config, networks=networks, init=init, init_noise=init_noise, act=jit(act),
                  update_step=jit(update_step, donate_argnums=0), pure_act=act, pure_update_step=update_step,
-                 action_spec=action_spec, to_env_action=to_env_action)
+                 action_spec=action_spec, to_env_action=to_env_action,
+                 q_taken=None if q_taken is None else jax.jit(q_taken))

@@ -3,6 +3,7 @@
 The losses, one function each, in the paper's notation (batch of N transitions, index i):
 
 - critic target  y_i = r_i + gamma * (1 - terminal_i) * max_{a_d} Q'(s_{i+1}, mu_c^1'(s_{i+1}), .., mu_c^n'(s_{i+1}), a_d)
+                 (n-step: r_i the discounted sum of n rewards and gamma^n; two heads: min_j Q_j' inside the max)
 - critic loss    J_Q = 1/N sum_i (y_i - Q(s_i, a_c^1, .., a_c^n, a_d))^2
 - actor j        J_{mu_c^j} = -1/N sum_i max_{a_d} Q(s_i, mu_c^1'(s_i), .., mu_c^j(s_i), .., mu_c^n'(s_i), a_d)
                  (the paper's objective, maximised; the other actors' actions come from their targets)
@@ -27,8 +28,8 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, entropy, explore_continuous, make_agent, make_optimizer, polyak,
-    validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, augment_batch, bootstrap_discount, entropy, explore_continuous,
+    linear_schedule, make_agent, make_optimizer, polyak, validate_augmentation, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
@@ -58,8 +59,20 @@ class DacanConfig:
     # expectation -sum_k pi_k(s_i) A(s_i, k) over every discrete action (the critic scores them all).
     discrete_actor_loss: str = "sampled"
     torso_features: int = 1568
-    actor_to_critic: int = 1568
+    actor_to_critic: int = 1568  # the critic's layer after the features (with critic_trunk: its hidden width)
     noise: NoiseConfig = NoiseConfig()
+    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
+    # 0: the paper's critic; W > 0: DrQ-v2's trunk Linear(W) -> LayerNorm -> tanh before a_c joins.
+    critic_trunk: int = 0
+    # 2: clipped double Q, two critic heads on one base network, the minimum in the target and for
+    # the actors (TD3; DrQ-v2); paper: 1.
+    critic_heads: int = 1
+    # The continuous noise's scale falls linearly from 1x to noise_final_fraction x over this many
+    # updates (0: constant, the paper's).
+    noise_decay_updates: int = 0
+    noise_final_fraction: float = 0.1
+    # "shift": DrQ's random shift (pad 4, per sample) of s and s' inside update_step; paper: "none".
+    augmentation: str = "none"
 
     @classmethod
     def paper(cls) -> "DacanConfig":
@@ -74,6 +87,15 @@ class DacanConfig:
             raise ValueError(f"discrete_actor_loss={self.discrete_actor_loss!r}; valid: {', '.join(DISCRETE_ACTOR_LOSSES)}")
         if not 0.0 <= self.discrete_epsilon <= 1.0:
             raise ValueError(f"discrete_epsilon={self.discrete_epsilon!r}; it must lie in [0, 1]")
+        if self.critic_trunk < 0:
+            raise ValueError(f"critic_trunk={self.critic_trunk!r}; it must be 0 (the paper's critic) or a width >= 1")
+        if self.critic_heads not in (1, 2):
+            raise ValueError(f"critic_heads={self.critic_heads!r}; valid: 1, 2 (clipped double Q)")
+        if self.noise_decay_updates < 0:
+            raise ValueError(f"noise_decay_updates={self.noise_decay_updates!r}; it must be >= 0 (0: no decay)")
+        if not 0.0 <= self.noise_final_fraction <= 1.0:
+            raise ValueError(f"noise_final_fraction={self.noise_final_fraction!r}; it must lie in [0, 1]")
+        validate_augmentation(self.augmentation)
         self.noise.validate()
 
 
@@ -148,8 +170,14 @@ def expected_discrete_actor_loss(logits: jax.Array, advantage: jax.Array) -> jax
 
 def make_networks(env_spec: EnvSpec, config: DacanConfig) -> HybridNetworks:
     return HybridNetworks(
-        env_spec.num_discrete, env_spec.num_continuous, config.shared_torso, config.torso_features, config.actor_to_critic
+        env_spec.num_discrete, env_spec.num_continuous, config.shared_torso, config.torso_features, config.actor_to_critic,
+        config.critic_trunk, config.critic_heads,
     )
+
+
+def with_head_axis(networks: HybridNetworks, q: jax.Array) -> jax.Array:
+    """Q values with a leading head axis, (H, ..., k), whichever critic ``networks`` has."""
+    return q if networks.head_axis else q[None]
 
 
 def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
@@ -162,14 +190,17 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         actor_input = networks.actor_input(features, batch.obs)
         actor_input_next = networks.actor_input(features_next, batch.next_obs)
 
-        # Critic: y_i from the target networks, J_Q at the taken actions.
+        # Critic: y_i from the target networks (the minimum over the heads with critic_heads=2),
+        # J_Q at the taken actions, summed over the heads.
         next_actions = networks.continuous_actions(target.continuous_actors, actor_input_next)
-        q_next = networks.q_values(target.critic, features_next, next_actions)
-        td_target = jax.lax.stop_gradient(critic_td_target(batch.reward, batch.terminated, q_next, config.gamma))
-        # The actor-to-critic layer's state half, shared by Q at the taken actions and at the actors' ones.
+        q_next = jnp.min(with_head_axis(networks, networks.q_values(target.critic, features_next, next_actions)), axis=0)
+        td_target = jax.lax.stop_gradient(
+            critic_td_target(batch.reward, batch.terminated, q_next, bootstrap_discount(batch, config.gamma)))
+        # The critic head's state half, shared by Q at the taken actions and at the actors' ones.
         projected = networks.project(online.critic, features)
-        q = networks.q_from_projection(online.critic, projected, batch.action_continuous)  # (B, k)
-        loss_critic = critic_loss(q, batch.action_discrete, td_target)
+        q_heads = with_head_axis(networks, networks.q_from_projection(online.critic, projected, batch.action_continuous))
+        loss_critic = jnp.sum(jax.vmap(critic_loss, in_axes=(0, None, None))(q_heads, batch.action_discrete, td_target))
+        q = jnp.min(q_heads, axis=0)  # (B, k)
 
         # Continuous actors: actor j with its online output, the others from their targets; the
         # critic is held fixed (stop-gradient on its params and features).
@@ -177,7 +208,8 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         target_actions = networks.continuous_actions(target.continuous_actors, actor_input)
         mixed = mixed_continuous_actions(online_actions, target_actions)
         frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
-        q_mixed = jax.vmap(lambda actions: networks.q_from_projection(frozen_critic, frozen_projected, actions))(mixed)
+        q_mixed = jax.vmap(lambda actions: jnp.min(with_head_axis(
+            networks, networks.q_from_projection(frozen_critic, frozen_projected, actions)), axis=0))(mixed)
         loss_continuous = continuous_actor_loss(q_mixed)
 
         # Discrete actor: -log pi(a_i|s_i) A(s_i, a_i), A from the critic at the taken continuous actions.
@@ -235,6 +267,8 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
 
     def update_step(state: DacanState, batch: Batch) -> tuple[DacanState, dict]:
         online, target = state.params
+        key, k_augment = jax.random.split(state.key)
+        batch = augment_batch(config.augmentation, k_augment, batch)
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
         critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
         discrete, discrete_os = discrete_opt.step(grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor)
@@ -244,7 +278,6 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         online = HybridParams(critic, discrete, continuous)
         target = polyak(online, target, config.tau)  # all three target networks at once
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
-        key, _ = jax.random.split(state.key)
         new_state = DacanState(
             OnlineAndTarget(online, target),
             DacanOptStates(critic_os, discrete_os, continuous_os),
@@ -267,8 +300,16 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         uniform = jax.random.randint(k_uniform, (), 0, env_spec.num_discrete)
         sampled = jnp.where(jax.random.uniform(k_epsilon) < config.discrete_epsilon, uniform, sampled)
         discrete = jnp.where(explore, sampled, jnp.argmax(logits))
-        continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore)
+        noise_scale = linear_schedule(state.step, 1.0, config.noise_final_fraction, config.noise_decay_updates)
+        continuous, noise_state = explore_continuous(noise, noise_state, k_noise, mean_action, explore, noise_scale)
         return Action(discrete.astype(jnp.int32), continuous), noise_state
 
+    def q_taken(state: DacanState, batch: Batch) -> jax.Array:
+        """(B,) Q(s_i, a_c, a_d) at the stored actions (the minimum over the heads), for diagnostics."""
+        critic = state.params.online.critic
+        q = networks.q_values(critic, networks.features(critic, batch.obs), batch.action_continuous)
+        q = jnp.min(with_head_axis(networks, q), axis=0)
+        return jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
+
     return make_agent("dacan", config, networks, init, init_noise, act, update_step,
-                      ActionSpec(env_spec.num_discrete, env_spec.num_continuous))
+                      ActionSpec(env_spec.num_discrete, env_spec.num_continuous), q_taken=q_taken)

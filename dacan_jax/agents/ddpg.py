@@ -26,7 +26,7 @@ import optax
 
 from dacan_jax.agents.action_maps import ButtonMapping
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
@@ -51,6 +51,7 @@ class DdpgConfig:
     # the same numbers). XLA's CPU backend runs vmapped convolutions as grouped convolutions, about 3x
     # slower than m separate ones (``python -m dacan_jax.benchmark``), so the default unrolls.
     stacked_apply: str = "unroll"
+    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
 
     @classmethod
     def paper(cls) -> "DdpgConfig":
@@ -145,7 +146,7 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
     noise = make_noise(config.noise)
 
     def pair_loss(online: ActorCriticParams, target: ActorCriticParams, own_action: jax.Array, batch: Batch):
-        return actor_critic_losses(networks, online, target, batch, own_action[:, None], config.gamma)
+        return actor_critic_losses(networks, online, target, batch, own_action[:, None], bootstrap_discount(batch, config.gamma))
 
     # m independent pairs: mapped over the stacked params and the action columns, batch shared.
     # Each pair's loss depends only on its own params, so the gradient of the sum is per pair.

@@ -22,7 +22,7 @@ import optax
 
 from dacan_jax.agents.action_maps import TurnTable
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, make_agent, make_optimizer, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, make_agent, make_optimizer, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import QNetwork
@@ -41,6 +41,7 @@ class DdqnConfig:
     epsilon_end: float = 0.1
     epsilon_decay_updates: int = 12_500  # paper: not given (12,500 updates = 50,000 steps at train_freq 4)
     torso_features: int = 1568
+    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
 
     @classmethod
     def paper(cls) -> "DdqnConfig":
@@ -114,7 +115,7 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
         # One pass of each network over s_{i+1}: the online one to choose, the target one to evaluate.
         q_next_online = jax.lax.stop_gradient(network.apply(online, batch.next_obs))
         q_next_target = network.apply(target, batch.next_obs)
-        y = double_q_target(batch.reward, batch.terminated, q_next_online, q_next_target, config.gamma)
+        y = double_q_target(batch.reward, batch.terminated, q_next_online, q_next_target, bootstrap_discount(batch, config.gamma))
         loss = q_learning_loss(q, batch.action_discrete, y)
         q_taken = jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
         return loss, {"critic_loss": loss, "q_mean": jnp.mean(q_taken), "td_target_mean": jnp.mean(y)}

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, entropy, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, entropy, make_agent, make_optimizer, polyak, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
@@ -58,6 +58,7 @@ class HybridSacConfig:
     target_entropy_discrete_ratio: float = 0.5
     torso_features: int = 1568
     actor_to_critic: int = 1568
+    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
 
     @classmethod
     def paper(cls) -> "HybridSacConfig":
@@ -235,7 +236,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         q_next_min = jnp.min(q_twin(target_critic, project(target_critic, feats_next_target), a_next), axis=0)
         td_target = jax.lax.stop_gradient(soft_target(
             batch.reward, batch.terminated, jax.nn.softmax(logits_next), jax.nn.log_softmax(logits_next), q_next_min,
-            log_prob_c_next, alpha[0], alpha[1], config.gamma))
+            log_prob_c_next, alpha[0], alpha[1], bootstrap_discount(batch, config.gamma)))
         projected = project(online.critic, feats)  # shared by Q at the stored actions and at the policy's
         loss_critic = twin_critic_loss(q_twin(online.critic, projected, batch.action_continuous), batch.action_discrete,
                                        td_target)

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
 )
 from dacan_jax.agents.dacan import mixed_continuous_actions
 from dacan_jax.agents.ddpg import (
@@ -63,7 +63,7 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
         features_next = networks.features(target.critic, batch.next_obs)
         next_actions = networks.actions(target.actors, networks.actor_input(features_next, batch.next_obs))
         q_next = networks.q_value(target.critic, features_next, next_actions)
-        td_target = jax.lax.stop_gradient(ddpg_td_target(batch.reward, batch.terminated, q_next, config.gamma))
+        td_target = jax.lax.stop_gradient(ddpg_td_target(batch.reward, batch.terminated, q_next, bootstrap_discount(batch, config.gamma)))
         projected = networks.project(online.critic, features)  # shared by Q at the stored and the mixed actions
         q = networks.q_from_projection(online.critic, projected, batch.action_continuous)
         loss_critic = squared_td_loss(q, td_target)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, explore_continuous, make_agent, make_optimizer, polyak,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
 )
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
 from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
@@ -48,12 +48,14 @@ class NncConfig:
     torso_features: int = 1568
     actor_to_critic: int = 1568
     noise: NoiseConfig = NoiseConfig()
+    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
 
     @classmethod
     def paper(cls) -> "NncConfig":
         return cls(tau=0.001, max_grad_norm=None)
 
     def validate(self) -> None:
+        from dacan_jax.agents.base import validate_common
         from dacan_jax.agents.ddpg import DdpgConfig
         from dacan_jax.agents.ddqn import DdqnConfig
 
@@ -61,6 +63,8 @@ class NncConfig:
                    self.epsilon_end, self.epsilon_decay_updates, self.torso_features).validate()
         DdpgConfig(self.gamma, self.tau, self.learning_rate, self.learning_rate, self.max_grad_norm, self.shared_torso,
                    self.torso_features, self.actor_to_critic, self.noise).validate()
+        validate_common(self)
+        validate_common(self)
 
 
 class NncParams(NamedTuple):
@@ -97,11 +101,11 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
         q = q_network.apply(online.q, batch.obs)
         q_next_online = jax.lax.stop_gradient(q_network.apply(online.q, batch.next_obs))
         y = double_q_target(batch.reward, batch.terminated, q_next_online, q_network.apply(target.q, batch.next_obs),
-                            config.gamma)
+                            bootstrap_discount(batch, config.gamma))
         loss_q = q_learning_loss(q, batch.action_discrete, y)
         # The DDPG's view: (s, a_c, r, s').
         loss_ac, ac_metrics = actor_critic_losses(actor_critic, online.actor_critic, target.actor_critic, batch,
-                                                  batch.action_continuous, config.gamma)
+                                                  batch.action_continuous, bootstrap_discount(batch, config.gamma))
         q_taken = jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
         metrics = {"discrete_q_loss": loss_q, "discrete_q_mean": jnp.mean(q_taken), **ac_metrics}
         return loss_q + loss_ac, metrics

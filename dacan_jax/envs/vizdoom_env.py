@@ -82,6 +82,8 @@ class DoomEnvConfig:
     discretised_turns: tuple[float, ...] | None = None
     discretised_turn_step: float | None = None
     turn_combine: str = "union"
+    # The scenario's status bar (health, ammo) in the frames; off by default, as the paper's runs.
+    render_hud: bool = False
 
     def resolved_discretised_turns(self) -> tuple[float, ...] | None:
         if self.discretised_turn_step is not None:
@@ -220,7 +222,7 @@ class HybridDoomEnv(gym.Env):
         game.set_automap_buffer_enabled(False)
         game.set_objects_info_enabled(False)
         game.set_sectors_info_enabled(False)
-        game.set_render_hud(False)
+        game.set_render_hud(bool(cfg.render_hud))
         game.set_render_minimal_hud(False)
         game.set_render_crosshair(False)
         game.set_render_messages(False)
