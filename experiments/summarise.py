@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 
 def summarise(run_dir: Path) -> dict:
@@ -24,8 +25,14 @@ def summarise(run_dir: Path) -> dict:
     newest = max((p for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit()), key=lambda p: int(p.name))
     meta = json.loads((newest / "meta" / "metadata").read_text())
     steps, wall = int(meta["env_step"]), float(meta["wall_time"])
+    config = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
+    overrides = yaml.safe_load((run_dir / ".hydra" / "overrides.yaml").read_text()) or []
     return {
-        "run": str(run_dir),
+        "agent": config["agent"]["name"],
+        "experiment": config["env"]["scenario"],
+        "seed": int(config["seed"]),
+        "overrides": [o for o in overrides if not o.startswith(("hydra.", "resume="))],
+        "run": run_dir.name,  # the run directory's name only: no path of the machine that made it
         "agent_steps": steps,
         "episodes": len(episodes),
         "wall_time_s": round(wall, 1),
@@ -48,7 +55,8 @@ def main() -> None:
     if evaluations:
         evaluation = json.loads(evaluations[-1].read_text())
         summary["greedy_evaluation"] = {k: evaluation[k] for k in ("checkpoint_step", "episodes", "return", "kills", "length")}
-        shutil.copy(evaluations[-1], out / "evaluation.json")
+        evaluation = {k: (Path(v).name if isinstance(v, str) and v.startswith("/") else v) for k, v in evaluation.items()}
+        (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
         for video in (evaluations[-1].with_suffix(".mp4"), evaluations[-1].with_suffix(".gif")):
             if video.exists():
                 shutil.copy(video, out / f"greedy_episode{video.suffix}")

@@ -272,3 +272,42 @@ def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_pat
             assert (b.episode_start[start:end + 1] == start).all()  # one episode, contiguous
     logged = sorted(int(r["length"]) for r in read_rows(run_dir) if r["kind"] == "episode")
     assert logged and sorted(stored_lengths) == logged
+
+
+def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
+    """n-step returns, DrQ-v2's critic trunk with twin heads, augmentation, decaying noise, the HUD and
+    a reward scale through the CLI; the diagnostics columns hold numbers of the right range, and the
+    returns stay in the raw scale (Defend The Center: +1 a kill, -1 at death)."""
+    run_dir = tmp_path / "run"
+    result = run_train("experiment=defend_the_center", "train.total_steps=400", "checkpoint.every_steps=400", *TINY,
+                       "agent.n_step=3", "agent.critic_trunk=16", "agent.actor_to_critic=64", "agent.critic_heads=2",
+                       "agent.augmentation=shift", "agent.noise_decay_updates=100", "env.render_hud=true",
+                       "env.reward_scale=0.01", f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = read_rows(run_dir)
+    episodes = [r for r in rows if r["kind"] == "episode"]
+    train_rows = [r for r in rows if r["kind"] == "train"]
+    assert episodes and train_rows
+    for r in episodes:
+        assert 0 <= float(r["ammo"]) <= 26 and float(r["health"]) <= 100
+        if float(r["health"]) <= 0:  # died: the raw return is kills - 1, not a hundredth of it
+            assert float(r["return"]) == float(r["kills"]) - 1
+    for r in train_rows:
+        assert np.isfinite(float(r["td_target_mean"]))
+        assert 0 <= float(r["continuous_abs_mean"]) <= 1 and 0 <= float(r["continuous_saturated_frac"]) <= 1
+    late = [r for r in train_rows if r["q_overestimation"]]
+    assert late, "no train row after the first completed episode computed q_overestimation"
+    assert all(np.isfinite(float(r["q_overestimation"])) and float(r["observed_return_mean"]) != 0 for r in late)
+    config = (run_dir / ".hydra" / "config.yaml").read_text()
+    assert "n_step: 3" in config and "render_hud: true" in config and "reward_scale: 0.01" in config
+
+
+@pytest.mark.parametrize("args, message", [
+    (["agent.n_step=0"], "n_step=0"),
+    (["agent.critic_heads=3"], "critic_heads=3"),
+    (["agent.augmentation=flip"], "augmentation='flip'"),
+    (["env.reward_scale=0"], "env.reward_scale=0"),
+])
+def test_bad_learning_options_are_one_line(args, message):
+    result = run_train("experiment=defend_the_center", *args, timeout=120)
+    assert result.returncode == 2 and message in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -1,5 +1,5 @@
 seed: 0
-resume: /work/main/runs/dtc_hybrid_sac_seed0
+resume: runs/dtc_hybrid_sac_seed0
 env:
   scenario: defend_the_center
   discrete_actions:

@@ -1,0 +1,40 @@
+"""The ablation table: ``python experiments/table.py results/GLOB...`` prints one markdown row per
+configuration (the result folder's name without its ``_seedN`` suffix) with the mean and std over
+seeds of the greedy kills and return, the last 100 training episodes' kills, wall time and agent
+steps per second, from each folder's ``summary.json``."""
+
+import json
+import re
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def main(paths: list[str]) -> None:
+    groups = defaultdict(list)
+    for path in paths:
+        summary_path = Path(path) / "summary.json"
+        if summary_path.exists():
+            groups[re.sub(r"_seed\d+$", "", Path(path).name)].append(json.loads(summary_path.read_text()))
+    print("| configuration | seeds | agent steps | greedy kills (20 ep.), mean ± std over seeds | per seed | greedy return "
+          "| kills, last 100 training episodes | wall time per run (s) | agent steps/s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, runs in groups.items():
+        runs.sort(key=lambda s: s["seed"])
+        greedy = [s["greedy_evaluation"]["kills"]["mean"] for s in runs if "greedy_evaluation" in s]
+        returns = [s["greedy_evaluation"]["return"]["mean"] for s in runs if "greedy_evaluation" in s]
+        train = [s["last_100_episodes"]["mean_kills"] for s in runs]
+        wall = [s["wall_time_s"] for s in runs]
+        rate = [s["agent_steps_per_s"] for s in runs]
+        steps = sorted({s["agent_steps"] for s in runs})
+        per_seed = ", ".join(f"s{s['seed']}: {s['greedy_evaluation']['kills']['mean']:.2f}" for s in runs
+                             if "greedy_evaluation" in s)
+        print(f"| {name} | {len(runs)} | {'/'.join(f'{x:,}' for x in steps)} | {np.mean(greedy):.2f} ± {np.std(greedy):.2f} "
+              f"| {per_seed} | {np.mean(returns):.2f} ± {np.std(returns):.2f} | {np.mean(train):.2f} ± {np.std(train):.2f} "
+              f"| {np.mean(wall):,.0f} | {np.mean(rate):.1f} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
