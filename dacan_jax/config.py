@@ -32,12 +32,14 @@ class EnvConf:
     frame_stack: int = 4
     frame_height: int = 80
     frame_width: int = 80
+    screen_resolution: str = "RES_160X120"  # the engine's; frames are resized to frame_height x frame_width
     episode_timeout: Optional[int] = None
     discretised_turns: Optional[List[float]] = None  # DDQN's turn offsets in degrees (deadly_corridor: 6)
     discretised_turn_step: Optional[float] = None  # or every multiple of this step (defend_the_center: 0.1)
     turn_combine: str = "union"
     num_envs: int = 1  # engines stepped together, one batched act per step (threads)
     render_hud: bool = False  # the status bar (health, ammo) in the frames
+    rgb: bool = False  # RGB frames (3 channels each) instead of grey
     # Rewards are multiplied by this before they reach the replay buffer; returns are reported raw.
     reward_scale: float = 1.0
 

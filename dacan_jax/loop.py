@@ -35,7 +35,7 @@ def act_and_store(agent: Agent, state: Any, env: gym.Env, buffer: ReplayBuffer, 
     action, noise_state = agent.act(state, obs, noise_state, key, True)
     discrete, continuous = int(action.discrete), np.asarray(action.continuous)
     next_obs, reward, terminated, truncated, info = env.step(agent.to_env_action(discrete, continuous))
-    buffer.add(obs[..., -1], discrete, continuous, reward, terminated, truncated, next_obs[..., -1])
+    buffer.add(buffer.newest_frame(obs), discrete, continuous, reward, terminated, truncated, buffer.newest_frame(next_obs))
     return StepResult(next_obs, reward, terminated, truncated, info, noise_state)
 
 

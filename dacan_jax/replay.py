@@ -157,10 +157,18 @@ class ReplayBuffer:
         return out[:batch_size]
 
     def _stack(self, newest: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
-        """(B, H, W, S) stacks whose newest frames are at ``newest``, padded at the episode start."""
+        """(B, H, W, S) stacks whose newest frames are at ``newest``, padded at the episode start
+        ((B, H, W, S C) for frames of C channels, frame-major as the environment stacks them)."""
         lags = np.arange(self.frame_stack - 1, -1, -1)  # oldest frame first
         idx = np.maximum(newest[:, None] - lags[None, :], episode_start[:, None])
-        return np.moveaxis(self.frames[idx % self.capacity], 1, -1)
+        frames = self.frames[idx % self.capacity]  # (B, S, H, W[, C])
+        if frames.ndim == 4:
+            return np.moveaxis(frames, 1, -1)
+        return np.moveaxis(frames, 1, -2).reshape(*frames.shape[:1], *frames.shape[2:4], -1)
+
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        """The newest frame of a stacked observation (H, W, S[ C]), as ``add`` takes it."""
+        return obs[..., -1] if len(self.frame_shape) == 2 else obs[..., -self.frame_shape[-1]:]
 
     def gather(self, absolute: np.ndarray) -> Batch:
         """The batch of transitions at absolute slot indices (as returned by ``sample_indices``)."""
@@ -257,6 +265,9 @@ class ReplayPool:
 
     def add(self, env_index: int, *transition) -> None:
         self.buffers[env_index].add(*transition)
+
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        return self.buffers[0].newest_frame(obs)
 
     @property
     def transitions_added(self) -> int:

@@ -331,7 +331,7 @@ def train(cfg, run_dir: Path) -> int:
     agent_config = config_lib.to_agent_config(cfg.agent)
     agent = make(cfg.agent.name, doom_spec(env_config), agent_config)  # before the engine
     num_envs = cfg.env.num_envs
-    frame_shape = (env_config.frame_height, env_config.frame_width)
+    frame_shape = env_config.frame_shape
     # The buffer forms n-step transitions with the agent's own gamma.
     n_step = {"n_step": getattr(agent_config, "n_step", 1), "gamma": getattr(agent_config, "gamma", 0.99)}
     if num_envs == 1:
@@ -390,6 +390,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     learning_starts, train_freq, batch_size = int(cfg.train.learning_starts), int(cfg.train.train_freq), int(cfg.train.batch_size)
     log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
     reward_scale = float(cfg.env.reward_scale)
+    newest_frame = buffer.newest_frame
     diagnostics = Diagnostics(agent, [buffer] if n == 1 else buffer.buffers,
                               float(getattr(agent.config, "gamma", 0.99)), base_seed)
 
@@ -443,8 +444,8 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
                     if step >= total_steps:
                         break  # the last step's other engines: their transitions would overshoot the budget
-                    add_transition[i](obs[i][..., -1], int(discrete[i]), continuous[i], reward * reward_scale,
-                                      terminated, truncated, next_obs[..., -1])
+                    add_transition[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale,
+                                      terminated, truncated, newest_frame(next_obs))
                     step += 1
                     obs[i] = next_obs
                     episode_return[i] += reward

@@ -188,3 +188,38 @@ def test_discretised_turn_view(make_env):
     assert DiscretisedTurnEnv(dtc, offsets).action_space.n == 2 + 200  # 201 offsets, 0 is NoOp itself
     with pytest.raises(ValueError, match=r"turn degrees \[12\] are outside \[-10.0, 10.0\]"):
         DiscretisedTurnEnv(dtc, [12])
+
+
+def test_rgb_frames_at_another_resolution_stack_frame_major_and_replay_rebuilds_them(make_env):
+    """128x72 RGB from the engine's 256x144 screen (Sample Factory's observation): obs[..., 3 s + c] is
+    channel c of frame s; the replay buffer stores one (72, 128, 3) frame a slot and rebuilds the same
+    stacks; the network's shapes follow the observation's."""
+    import jax
+
+    from dacan_jax.agents import DacanConfig, make
+    from dacan_jax.replay import ReplayBuffer
+
+    env = make_env(scenario="defend_the_center", rgb=True, screen_resolution="RES_256X144", frame_height=72,
+                   frame_width=128, render_hud=True)
+    spec = spec_from_env(env)
+    assert spec.obs_shape == (72, 128, 12) == doom_spec(env.config).obs_shape
+    buffer = ReplayBuffer(100, env.config.frame_shape, 4, 1, seed=0)
+    obs, _ = env.reset(seed=0)
+    observations = [obs]
+    for t in range(6):
+        next_obs, *_ = env.step((t % 2, np.array([0.8], np.float32)))
+        np.testing.assert_array_equal(next_obs[..., :9], obs[..., 3:])  # shifted by one frame of 3 channels
+        buffer.add(buffer.newest_frame(obs), t % 2, np.array([0.8]), 0.0, False, t == 5, buffer.newest_frame(next_obs))
+        obs = next_obs
+        observations.append(obs)
+    frame = env.render()
+    assert frame.shape == (144, 256, 3) and not np.array_equal(frame[..., 0], frame[..., 1])  # colour, not grey
+    batch = buffer.gather(np.arange(6))
+    np.testing.assert_array_equal(batch.obs, np.stack(observations[:6]))
+    np.testing.assert_array_equal(batch.next_obs, np.stack(observations[1:7]))
+    agent = make("dacan", spec, DacanConfig(torso_features=32, actor_to_critic=32))
+    state = agent.init(jax.random.key(0))
+    action, _ = agent.act(state, obs, agent.init_noise(jax.random.key(1)), jax.random.key(2), False)
+    assert action.continuous.shape == (1,)
+    _, metrics = agent.update_step(state, batch)
+    assert np.isfinite(float(metrics["critic_loss"]))

@@ -84,6 +84,18 @@ class DoomEnvConfig:
     turn_combine: str = "union"
     # The scenario's status bar (health, ammo) in the frames; off by default, as the paper's runs.
     render_hud: bool = False
+    # RGB frames (3 channels each, stacked as frame-major channels: obs[..., 3 s + c]); the paper's: grey.
+    rgb: bool = False
+
+    @property
+    def channels(self) -> int:
+        """Channels of one frame: 3 for RGB, 1 for grey."""
+        return 3 if self.rgb else 1
+
+    @property
+    def frame_shape(self) -> tuple[int, ...]:
+        """One stored frame: (H, W) grey or (H, W, 3) RGB, as the replay buffer keeps it."""
+        return (self.frame_height, self.frame_width) + ((3,) if self.rgb else ())
 
     def resolved_discretised_turns(self) -> tuple[float, ...] | None:
         if self.discretised_turn_step is not None:
@@ -141,7 +153,8 @@ def doom_spec(config: DoomEnvConfig):
     """The :class:`EnvSpec` of ``HybridDoomEnv(config)``, without starting an engine."""
     from dacan_jax.envs.spec import EnvSpec
 
-    return EnvSpec((config.frame_height, config.frame_width, config.frame_stack), len(config.resolved_discrete_actions()),
+    return EnvSpec((config.frame_height, config.frame_width, config.frame_stack * config.channels),
+                   len(config.resolved_discrete_actions()),
                    config.num_continuous, config.resolved_discrete_actions(), config.max_turn_degrees,
                    config.resolved_discretised_turns(), config.turn_combine)
 
@@ -187,7 +200,7 @@ class HybridDoomEnv(gym.Env):
         self._first_continuous = len(discrete_buttons)
 
         self.observation_space = gym.spaces.Box(
-            0, 255, (config.frame_height, config.frame_width, config.frame_stack), dtype=np.uint8
+            0, 255, (config.frame_height, config.frame_width, config.frame_stack * config.channels), dtype=np.uint8
         )
         self.action_space = gym.spaces.Tuple(
             (
@@ -200,8 +213,8 @@ class HybridDoomEnv(gym.Env):
         self.game = self._make_game()
         # Ends the engine process when the env is garbage-collected without close().
         self._finalizer = weakref.finalize(self, self.game.close)
-        # Frames oldest first, (S, H, W): shifting contiguous frames is ~3x cheaper than (H, W, S).
-        self._frames = np.zeros((config.frame_stack, config.frame_height, config.frame_width), dtype=np.uint8)
+        # Frames oldest first, (S, H, W[, 3]): shifting contiguous frames is ~3x cheaper than (H, W, S).
+        self._frames = np.zeros((config.frame_stack, *config.frame_shape), dtype=np.uint8)
         self._last_screen: np.ndarray | None = None
         self._needs_reset = True
 
@@ -213,7 +226,7 @@ class HybridDoomEnv(gym.Env):
         game.set_mode(vzd.Mode.PLAYER)
         game.set_screen_resolution(getattr(vzd.ScreenResolution, cfg.screen_resolution))
         # The engine greyscales for us; it is cheaper than converting RGB on the host.
-        game.set_screen_format(vzd.ScreenFormat.GRAY8)
+        game.set_screen_format(vzd.ScreenFormat.RGB24 if cfg.rgb else vzd.ScreenFormat.GRAY8)
         # Turn off what the agent cannot use, so each tic renders and copies less.
         game.set_sound_enabled(False)
         game.set_audio_buffer_enabled(False)
@@ -272,6 +285,8 @@ class HybridDoomEnv(gym.Env):
     def render(self):
         if self._last_screen is None:
             return None
+        if self.config.rgb:
+            return self._last_screen.copy()
         return np.repeat(self._last_screen[..., None], 3, axis=-1)
 
     def close(self):
@@ -314,7 +329,13 @@ class HybridDoomEnv(gym.Env):
         return _resize(state.screen_buffer, self.config.frame_height, self.config.frame_width)
 
     def _observation(self) -> np.ndarray:
+        if self.config.rgb:  # (S, H, W, 3) -> (H, W, S, 3) -> (H, W, 3 S)
+            return np.ascontiguousarray(self._frames.transpose(1, 2, 0, 3)).reshape(*self._frames.shape[1:3], -1)
         return np.ascontiguousarray(self._frames.transpose(1, 2, 0))  # (H, W, S), a fresh array
+
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        """The newest frame of an observation, as the replay buffer stores it ((H, W) or (H, W, 3))."""
+        return obs[..., -3:] if self.config.rgb else obs[..., -1]
 
     def _info(self) -> dict[str, float]:
         if self.game.is_episode_finished():  # no state after the last tic: ask the engine directly
