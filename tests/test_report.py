@@ -1,0 +1,66 @@
+"""``python -m dacan_jax.report`` on small result folders with known numbers."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from dacan_jax.report import bootstrap_ci, iqm, t_interval, trailing_mean_curve
+
+
+def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", overrides=()):
+    folder.mkdir(parents=True)
+    (folder / "config.yaml").write_text(yaml.safe_dump({"seed": seed, "env": {"scenario": experiment},
+                                                         "agent": {"name": agent}}))
+    with open(folder / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["kind", "step", "return", "kills"])
+        writer.writeheader()
+        for i, k in enumerate(kills):
+            writer.writerow({"kind": "episode", "step": 100 * (i + 1), "return": k - 1, "kills": k})
+    (folder / "evaluation.json").write_text(json.dumps({"checkpoint_step": 100 * len(kills), "kills": {"mean": greedy},
+                                                        "return": {"mean": greedy - 1}}))
+    (folder / "summary.json").write_text(json.dumps({"agent_steps": 100 * len(kills), "overrides": list(overrides)}))
+
+
+def test_iqm_by_hand():
+    assert iqm([10, 1, 3, 2]) == pytest.approx(2.5)  # the middle two of four
+    assert iqm([1, 2, 3, 4, 100]) == pytest.approx((0.15 * 2 + 0.2 * 3 + 0.15 * 4) / 0.5)  # fractional ends
+    assert iqm([7.0]) == 7.0
+
+
+def test_bootstrap_and_t_intervals():
+    assert bootstrap_ci(np.array([3.0, 3.0, 3.0]), np.mean) == (3.0, 3.0)
+    low, high = bootstrap_ci(np.array([1.0, 2.0, 6.0]), np.mean)
+    assert 1.0 <= low < 3.0 < high <= 6.0  # within the range of the scores, around their mean
+    low, high = t_interval(np.array([2.0, 4.0]))
+    assert (low, high) == pytest.approx((3 - 12.7062 * 1.41421 / 1.41421, 3 + 12.7062))  # t(0.975, 1) s / sqrt(2)
+    curve = trailing_mean_curve(np.array([10, 20, 30]), np.array([1.0, 2.0, 6.0]), np.array([5, 20, 35]), window=2)
+    assert np.isnan(curve[0]) and curve[1] == 1.5 and curve[2] == 4.0
+
+
+def test_report_cli_groups_seeds_and_writes_table_and_figure(tmp_path):
+    write_result(tmp_path / "a_seed0", "dacan", 0, [2] * 150, 5.0)
+    write_result(tmp_path / "a_seed1", "dacan", 1, [4] * 150, 7.0)
+    write_result(tmp_path / "b_seed0", "dacan", 0, [1] * 150, 1.0, overrides=["agent.n_step=3"])
+    write_result(tmp_path / "c_seed0", "hybrid_sac", 0, [3] * 150, 3.0)
+    out = tmp_path / "report"
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "*_seed*"), "--out", str(out),
+                             "--group-by", "config", "--no-evaluate"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    report = json.loads((out / "report.json").read_text())
+    defaults = report["defend_the_center | dacan | "]
+    assert defaults["seeds"] == [0, 1] and defaults["greedy_per_seed"] == [5.0, 7.0]
+    assert defaults["greedy"]["mean"] == 6.0 and defaults["greedy"]["iqm"] == 6.0
+    assert 5.0 <= defaults["greedy"]["mean_ci95"][0] <= 6.0 <= defaults["greedy"]["mean_ci95"][1] <= 7.0
+    assert defaults["curve"]["mean"][-1] == 3.0 and defaults["training_last_100"] == [2.0, 4.0]
+    assert report["defend_the_center | dacan | agent.n_step=3"]["greedy"]["mean"] == 1.0
+    table = (out / "report.md").read_text()
+    assert "| defend_the_center | dacan | (defaults) | 2 | 15,000 | 5.00, 7.00 | 6.00 [5.00, 7.00]" in table
+    assert (out / "learning_curves_defend_the_center.png").stat().st_size > 10_000
+    bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "missing")], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "missing" in bad.stderr
