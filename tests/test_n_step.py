@@ -241,3 +241,31 @@ def test_augment_batch_shifts_obs_and_next_obs_independently():
     new_state, metrics = shifted.update_step(shifted.init(jax.random.key(0)), batch)
     chex.assert_trees_all_equal_shapes_and_dtypes(new_state, state)
     assert np.isfinite(float(metrics["critic_loss"]))
+
+
+def test_overestimation_diagnostic_by_hand():
+    """Q = 2 everywhere against episodes whose discounted returns are known: the ratio is 2 / mean G."""
+    from types import SimpleNamespace
+
+    from dacan_jax.train import Diagnostics
+
+    gamma = 0.5
+    buffer = ReplayBuffer(64, FRAME, 1, 1, seed=0)
+    for rewards in ([0.0, 0.0, 4.0], [1.0, 1.0]):  # G: 1, 2, 4 and 1.5, 1
+        for t, r in enumerate(rewards):
+            last = t == len(rewards) - 1
+            buffer.add(frame(t), 0, np.zeros(1), r, last, False, frame(t + 1))
+    agent = SimpleNamespace(q_taken=lambda state, batch: np.full(len(batch.reward), 2.0))
+    diagnostics = Diagnostics(agent, [buffer], gamma, seed=0)
+    diagnostics.on_episode_end(0)
+    diagnostics.on_action(np.array([0.5]))
+    diagnostics.on_action(np.array([-1.0]))
+    first = diagnostics.row(None)  # only the second episode is registered: G = 1.5, 1
+    assert first["continuous_abs_mean"] == 0.75 and first["continuous_saturated_frac"] == 0.5
+    assert 1.0 <= first["observed_return_mean"] <= 1.5
+    assert first["q_overestimation"] == pytest.approx(2.0 / first["observed_return_mean"])
+    # Both episodes: the 256 draws average G over the five steps' returns 1, 2, 4, 1.5, 1 (mean 1.9).
+    diagnostics.episodes.appendleft((0, 0, 2))
+    second = diagnostics.row(None)
+    assert "continuous_abs_mean" not in second  # no action since the last row
+    assert second["observed_return_mean"] == pytest.approx(1.9, abs=0.25)

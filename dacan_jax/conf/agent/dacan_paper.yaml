@@ -15,3 +15,8 @@ noise:
   kind: simplex
   scale: 0.2
 discrete_actor_loss: sampled
+n_step: 1
+critic_trunk: 0  # the paper's actor-to-critic layer
+critic_heads: 1
+augmentation: none
+noise_decay_updates: 0

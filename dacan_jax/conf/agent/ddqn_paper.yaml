@@ -10,3 +10,4 @@ target_update_period: 1000
 epsilon_start: 1.0
 epsilon_end: 0.1
 epsilon_decay_updates: 12500  # paper: not given
+n_step: 1

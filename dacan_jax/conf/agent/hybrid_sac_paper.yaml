@@ -12,3 +12,4 @@ max_grad_norm: null
 initial_alpha: 0.1
 target_entropy_continuous_per_dim: -1.0
 target_entropy_discrete_ratio: 0.5
+n_step: 1

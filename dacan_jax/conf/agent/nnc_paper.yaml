@@ -15,3 +15,4 @@ shared_torso: true
 noise:
   kind: simplex
   scale: 0.2
+n_step: 1
