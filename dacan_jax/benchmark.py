@@ -50,6 +50,9 @@ class Case(NamedTuple):
 AGENTS = (
     Case("dacan", "shared torso", DacanConfig()),
     Case("dacan", "separate torsos", DacanConfig(shared_torso=False)),
+    # The trainer's default since the learning issue (agent/dacan.yaml): DrQ-v2's trunk, twin heads.
+    Case("dacan", "trunk 50, twin Q", DacanConfig(critic_trunk=50, actor_to_critic=1024, critic_heads=2,
+                                                  discrete_actor_loss="expected", entropy_coef=0.01, n_step=3)),
     Case("ddqn", "", DdqnConfig()),
     Case("ddpg", "3 pairs, unrolled", DdpgConfig()),
     Case("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap"), quick=False),

@@ -11,6 +11,7 @@ env:
   frame_stack: 4
   frame_height: 80
   frame_width: 80
+  render_hud: true  # the scenario's status bar (health, ammo) in the frames; the paper: not said
 buffer:
   capacity: 100000  # section 10: experience replay max size
 train:
