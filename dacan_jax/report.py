@@ -2,8 +2,11 @@
 
 RUNS are run directories (``runs/...``, written by ``dacan_jax.train``) or result folders
 (``experiments/results/...``, written by ``experiments/summarise.py``), or globs of them. Runs are
-grouped by (experiment, agent), or with ``--group-by config`` by (experiment, agent, overrides other
-than the seed). For each group the report gives
+grouped by (experiment, agent), or with ``--group-by config`` by (experiment, agent, composed agent and
+environment config other than the seed, over the keys all those runs have), each such group named by
+the values in which it differs from the other groups of its experiment and agent (so runs made before
+a default changed are told apart).
+For each group the report gives
 
 - learning curves: the mean over seeds of each run's mean of the last 100 training episodes, on a
   common grid of agent steps, with a 95% confidence band (Student's t over seeds); kills on Defend The
@@ -47,6 +50,13 @@ class Run:
     greedy: float | None  # the final greedy evaluation's mean of the same metric
     greedy_step: int | None = None
     agent_steps: int = 0  # the run's budget reached: its newest checkpoint's step
+    settings: tuple = ()  # (key, value) of the composed agent and env config, flattened
+
+
+def flatten(node, prefix: str = "") -> list[tuple[str, str]]:
+    if isinstance(node, dict):
+        return [item for key, value in node.items() for item in flatten(value, f"{prefix}{key}.")]
+    return [(prefix[:-1], json.dumps(node))]
 
 
 def metric_name(experiment: str) -> str:
@@ -91,7 +101,8 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
                sorted(o for o in overrides if not o.startswith(IGNORED_OVERRIDES)),
                np.array([int(r["step"]) for r in episodes_rows]), np.array([float(r[name]) for r in episodes_rows]),
                None if evaluation is None else float(evaluation[name]["mean"]),
-               None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps)
+               None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps,
+               tuple(sorted(flatten({"agent": config["agent"], "env": config["env"]}))))
 
 
 def trailing_mean_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int = 100) -> np.ndarray:
@@ -137,8 +148,24 @@ def bootstrap_ci(scores: np.ndarray, statistic, resamples: int = 10_000, seed: i
     return float(low), float(high)
 
 
-def group_key(run: Run, by: str) -> tuple:
-    return (run.experiment, run.agent) if by == "agent" else (run.experiment, run.agent, " ".join(run.overrides))
+def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
+    """Runs by (experiment, agent), or by (experiment, agent, what sets the config apart) for ``config``:
+    the settings compared are the keys every run of that experiment and agent has, since a run saved
+    before a field existed lacks it."""
+    by_agent = defaultdict(list)
+    for run in runs:
+        by_agent[(run.experiment, run.agent)].append(run)
+    if by == "agent":
+        return dict(by_agent)
+    named = {}
+    for key, group in by_agent.items():
+        shared = set.intersection(*({k for k, _ in r.settings} for r in group))
+        settings = {id(r): tuple((k, v) for k, v in r.settings if k in shared) for r in group}
+        common = set.intersection(*(set(s) for s in settings.values()))
+        for run in group:
+            label = " ".join(f"{k}={json.loads(v)}" for k, v in settings[id(run)] if (k, v) not in common)
+            named.setdefault(key + (label,), []).append(run)
+    return named
 
 
 def summarise_group(runs: list[Run], points: int = 50) -> dict:
@@ -191,10 +218,10 @@ def plot(groups: dict, out: Path) -> list[Path]:
 
 
 def markdown(groups: dict) -> str:
-    lines = ["| experiment | agent | overrides | seeds | agent steps | greedy per seed | greedy mean [95% CI] | "
+    lines = ["| experiment | agent | config | seeds | agent steps | greedy per seed | greedy mean [95% CI] | "
              "greedy IQM [95% CI] | training, last 100 (mean over seeds) |", "|---|---|---|---|---|---|---|---|---|"]
     for key, s in groups.items():
-        overrides = key[2] if len(key) > 2 else ""
+        overrides = key[2] if len(key) > 2 else ""  # what sets this group apart
         per_seed = ", ".join("-" if g is None else f"{g:.2f}" for g in s["greedy_per_seed"])
         g = s.get("greedy")
         mean = f"{g['mean']:.2f} [{g['mean_ci95'][0]:.2f}, {g['mean_ci95'][1]:.2f}]" if g else "-"
@@ -222,10 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, KeyError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    grouped = defaultdict(list)
-    for run in runs:
-        grouped[group_key(run, args.group_by)].append(run)
-    groups = {key: summarise_group(group) for key, group in grouped.items()}
+    groups = {key: summarise_group(group) for key, group in group_runs(runs, args.group_by).items()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = markdown(groups)

@@ -12,10 +12,10 @@ import yaml
 from dacan_jax.report import bootstrap_ci, iqm, t_interval, trailing_mean_curve
 
 
-def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", overrides=()):
+def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", n_step=1):
     folder.mkdir(parents=True)
     (folder / "config.yaml").write_text(yaml.safe_dump({"seed": seed, "env": {"scenario": experiment},
-                                                         "agent": {"name": agent}}))
+                                                         "agent": {"name": agent, "n_step": n_step}}))
     with open(folder / "metrics.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["kind", "step", "return", "kills"])
         writer.writeheader()
@@ -23,7 +23,7 @@ def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_cent
             writer.writerow({"kind": "episode", "step": 100 * (i + 1), "return": k - 1, "kills": k})
     (folder / "evaluation.json").write_text(json.dumps({"checkpoint_step": 100 * len(kills), "kills": {"mean": greedy},
                                                         "return": {"mean": greedy - 1}}))
-    (folder / "summary.json").write_text(json.dumps({"agent_steps": 100 * len(kills), "overrides": list(overrides)}))
+    (folder / "summary.json").write_text(json.dumps({"agent_steps": 100 * len(kills)}))
 
 
 def test_iqm_by_hand():
@@ -45,21 +45,22 @@ def test_bootstrap_and_t_intervals():
 def test_report_cli_groups_seeds_and_writes_table_and_figure(tmp_path):
     write_result(tmp_path / "a_seed0", "dacan", 0, [2] * 150, 5.0)
     write_result(tmp_path / "a_seed1", "dacan", 1, [4] * 150, 7.0)
-    write_result(tmp_path / "b_seed0", "dacan", 0, [1] * 150, 1.0, overrides=["agent.n_step=3"])
+    write_result(tmp_path / "b_seed0", "dacan", 0, [1] * 150, 1.0, n_step=3)
     write_result(tmp_path / "c_seed0", "hybrid_sac", 0, [3] * 150, 3.0)
     out = tmp_path / "report"
     result = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "*_seed*"), "--out", str(out),
                              "--group-by", "config", "--no-evaluate"], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     report = json.loads((out / "report.json").read_text())
-    defaults = report["defend_the_center | dacan | "]
+    defaults = report["defend_the_center | dacan | agent.n_step=1"]
     assert defaults["seeds"] == [0, 1] and defaults["greedy_per_seed"] == [5.0, 7.0]
     assert defaults["greedy"]["mean"] == 6.0 and defaults["greedy"]["iqm"] == 6.0
     assert 5.0 <= defaults["greedy"]["mean_ci95"][0] <= 6.0 <= defaults["greedy"]["mean_ci95"][1] <= 7.0
     assert defaults["curve"]["mean"][-1] == 3.0 and defaults["training_last_100"] == [2.0, 4.0]
     assert report["defend_the_center | dacan | agent.n_step=3"]["greedy"]["mean"] == 1.0
     table = (out / "report.md").read_text()
-    assert "| defend_the_center | dacan | (defaults) | 2 | 15,000 | 5.00, 7.00 | 6.00 [5.00, 7.00]" in table
+    assert "| defend_the_center | dacan | agent.n_step=1 | 2 | 15,000 | 5.00, 7.00 | 6.00 [5.00, 7.00]" in table
+    assert "| defend_the_center | hybrid_sac | (defaults) | 1 |" in table
     assert (out / "learning_curves_defend_the_center.png").stat().st_size > 10_000
     bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "missing")], capture_output=True,
                          text=True, timeout=60)
