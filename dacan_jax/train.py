@@ -26,6 +26,8 @@ import numpy as np
 import orbax.checkpoint as ocp
 import yaml
 
+from dacan_jax.replay import Batch
+
 CONF_DIR = Path(__file__).parent / "conf"
 CSV_FIELDS = (
     "kind", "step", "wall_time", "episode", "return", "kills", "length", "updates", "critic_loss",
@@ -46,7 +48,8 @@ class Diagnostics:
     """Host-side numbers of the acting policy and the critic, logged on ``train`` rows.
 
     - ``continuous_abs_mean`` and ``continuous_saturated_frac``: mean |a_c| and the fraction of
-      |a_c| > 0.99 among the continuous actions executed since the last row;
+      |a_c| > 0.99 among the continuous actions the environment executed since the last row (after
+      ``to_env_action``: DDQN's table turns and DDPG's turn, not its button values);
     - ``q_overestimation``: mean Q(s_t, a_t) of the online critic over mean G_t, the discounted
       return (the agent's gamma, rewards as stored, so scaled) actually observed from s_t, over the
       steps of the last 10 completed episodes (256 of them, drawn with their own Generator);
@@ -78,31 +81,27 @@ class Diagnostics:
         self.abs_sum, self.saturated, self.count = 0.0, 0, 0
         if self.agent.q_taken is None or not self.episodes:
             return values
-        indices, returns = [], []
+        where, returns = [], []  # (engine, absolute slot) of each step, and its G_t
         for env_index, first, last in self.episodes:
             buffer = self.buffers[env_index]
             if first < buffer.total - buffer.capacity + buffer.frame_stack:
                 continue  # overwritten since
             rewards = buffer.reward[np.arange(first, last + 1) % buffer.capacity].astype(np.float64)
-            g = np.zeros_like(rewards)
-            running = 0.0
-            for t in range(len(rewards) - 1, -1, -1):
+            g, running = np.zeros_like(rewards), 0.0
+            for t in range(len(rewards) - 1, -1, -1):  # G_t = r_t + gamma G_{t+1}
                 running = rewards[t] + self.gamma * running
                 g[t] = running
-            indices.append((env_index, np.arange(first, last + 1)))
+            where += [(env_index, a) for a in range(first, last + 1)]
             returns.append(g)
-        if not indices:
+        if not where:
             return values
-        flat = [(e, a) for e, arr in indices for a in arr]
-        g_all = np.concatenate(returns)
-        pick = self.rng.integers(0, len(flat), OVERESTIMATION_BATCH)  # a fixed size: one compiled q_taken
-        from dacan_jax.replay import Batch
-
-        parts = [self.buffers[flat[i][0]].gather(np.array([flat[i][1]])) for i in pick]
+        pick = self.rng.integers(0, len(where), OVERESTIMATION_BATCH)  # a fixed size: one compiled q_taken
+        engines = np.array([where[i][0] for i in pick])
+        slots = np.array([where[i][1] for i in pick])
+        parts = [self.buffers[e].gather(slots[engines == e]) for e in np.unique(engines)]
         batch = Batch(*(None if f[0] is None else np.concatenate(f) for f in zip(*parts)))
-        batch = batch._replace(discount=None)
-        q = float(np.mean(np.asarray(self.agent.q_taken(state, batch))))
-        g = float(np.mean(g_all[pick]))
+        q = float(np.mean(np.asarray(self.agent.q_taken(state, batch._replace(discount=None)))))
+        g = float(np.mean(np.concatenate(returns)[pick]))
         values["observed_return_mean"] = g
         values["q_overestimation"] = q / g if abs(g) > 1e-6 else float("nan")
         return values
@@ -437,9 +436,9 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
             while step < total_steps:
                 action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
                 discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
-                results = envs.step([agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)])
-                if continuous.size:
-                    diagnostics.on_action(continuous)
+                env_actions = [agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)]
+                results = envs.step(env_actions)
+                diagnostics.on_action(np.concatenate([a_c for _, a_c in env_actions]))
                 done_envs = []
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
                     if step >= total_steps:
