@@ -48,11 +48,10 @@ class Case(NamedTuple):
 
 
 AGENTS = (
-    Case("dacan", "shared torso", DacanConfig()),
-    Case("dacan", "separate torsos", DacanConfig(shared_torso=False)),
-    # The trainer's default since the learning issue (agent/dacan.yaml): DrQ-v2's trunk, twin heads.
-    Case("dacan", "trunk 50, twin Q", DacanConfig(critic_trunk=50, actor_to_critic=1024, critic_heads=2,
-                                                  discrete_actor_loss="expected", entropy_coef=0.01, n_step=3)),
+    Case("dacan", "shared torso", DacanConfig.paper_critic()),
+    Case("dacan", "separate torsos", DacanConfig.paper_critic(shared_torso=False)),
+    # The default since the learning issue: DrQ-v2's trunk and twin heads in place of the paper's critic.
+    Case("dacan", "trunk 50, twin Q", DacanConfig()),
     Case("ddqn", "", DdqnConfig()),
     Case("ddpg", "3 pairs, unrolled", DdpgConfig()),
     Case("ddpg", "3 pairs, vmapped", DdpgConfig(stacked_apply="vmap"), quick=False),
@@ -60,10 +59,10 @@ AGENTS = (
     Case("nnc", "", NncConfig()),
     Case("hybrid_sac", "twin critics", HybridSacConfig()),
     # The references for agents.base.XLA_CPU_OPTIONS: the same updates under XLA's defaults.
-    Case("dacan", "shared torso, XLA defaults", DacanConfig(), xla_defaults=True),
+    Case("dacan", "shared torso, XLA defaults", DacanConfig.paper_critic(), xla_defaults=True),
     Case("ddqn", "XLA defaults", DdqnConfig(), xla_defaults=True),
     # The paper's batch is 32; four times the FLOPs move about the same parameter bytes.
-    Case("dacan", "shared torso, batch 128", DacanConfig(), batch_size=128, quick=False),
+    Case("dacan", "shared torso, batch 128", DacanConfig.paper_critic(), batch_size=128, quick=False),
 )
 
 

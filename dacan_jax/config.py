@@ -124,6 +124,10 @@ def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
     return DoomEnvConfig(seed=seed, **fields)
 
 
+# Fields added after runs were saved whose library default is not what those runs did.
+VALUES_BEFORE_THE_FIELD = {"n_step": 1, "critic_trunk": 0, "critic_heads": 1}
+
+
 def to_agent_config(agent):
     """The library config (``DacanConfig``, ``DdqnConfig``, ...) of the composed ``agent`` node."""
     if agent.name not in REGISTRY:
@@ -132,7 +136,10 @@ def to_agent_config(agent):
     values = {}
     for f in dataclasses.fields(config_cls):
         if f.name not in agent:
-            continue  # a run saved before this field existed: the library default
+            # A run saved before this field existed: the value the code had then, else the library default.
+            if f.name in VALUES_BEFORE_THE_FIELD:
+                values[f.name] = VALUES_BEFORE_THE_FIELD[f.name]
+            continue
         value = getattr(agent, f.name)
         if f.name == "noise":
             value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConf)})

@@ -158,7 +158,7 @@ def test_update_step_keeps_shapes_and_dtypes_and_jit_equals_no_jit(name):
 
 
 def test_the_trainers_jitted_init_has_the_bits_of_the_eager_one():
-    agent = make("dacan", CORRIDOR, DacanConfig(**AC_SMALL))  # train.py and evaluate.py jit agent.init
+    agent = make("dacan", CORRIDOR, DacanConfig.paper_critic(**AC_SMALL))  # train.py and evaluate.py jit agent.init
     unwrap = lambda x: jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x
     chex.assert_trees_all_equal(*(jax.tree.map(unwrap, init(jax.random.key(3))) for init in (jax.jit(agent.init), agent.init)))
 

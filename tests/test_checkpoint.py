@@ -37,7 +37,7 @@ def as_data(state):
 
 
 def test_restored_state_and_buffer_equal_the_saved_ones_leaf_by_leaf(tmp_path):
-    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig.paper_critic(torso_features=32, actor_to_critic=32))
     buffer = filled_buffer(seed=0)
     state = trained_state(agent, buffer)
     meta = {"env_step": 300, "episodes": 8, "wall_time": 12.5}
@@ -66,7 +66,7 @@ def test_restored_state_and_buffer_equal_the_saved_ones_leaf_by_leaf(tmp_path):
 
 
 def test_small_checkpoint_without_buffer_and_keep_last_k(tmp_path):
-    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig.paper_critic(torso_features=32, actor_to_critic=32))
     buffer = filled_buffer(seed=1)
     state = trained_state(agent, buffer, updates=1)
     checkpointer = Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=False)
@@ -81,7 +81,7 @@ def test_small_checkpoint_without_buffer_and_keep_last_k(tmp_path):
 
 
 def test_an_unfinished_write_leaves_the_previous_checkpoint_restorable(tmp_path):
-    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig(torso_features=32, actor_to_critic=32))
+    agent = make("dacan", EnvSpec((*FRAME, STACK), 3, N), DacanConfig.paper_critic(torso_features=32, actor_to_critic=32))
     buffer = filled_buffer(seed=2)
     state = trained_state(agent, buffer, updates=1)
     Checkpointer(tmp_path / "checkpoints", keep=2, save_buffer=True).save(100, state, buffer, {"env_step": 100, "episodes": 0, "wall_time": 0.0})
@@ -138,7 +138,7 @@ def test_checkpoints_of_the_earlier_parameter_layouts_restore_into_todays(tmp_pa
 
     spec = EnvSpec((*FRAME, STACK), 3, N)
     small = dict(torso_features=32, actor_to_critic=16)
-    for name, config in (("dacan", DacanConfig(**small)), ("hybrid_sac", HybridSacConfig(**small))):
+    for name, config in (("dacan", DacanConfig.paper_critic(**small)), ("hybrid_sac", HybridSacConfig(**small))):
         agent = make(name, spec, config)
         state = trained_state(agent, filled_buffer(seed=0))
         for before in (1, 3):

@@ -43,3 +43,15 @@ def test_a_run_saved_before_a_field_existed_gets_the_library_default():
     del saved["discrete_actor_loss"]
     config = config_lib.to_agent_config(OmegaConf.create(saved))
     assert config.tau == 0.01 and config.discrete_actor_loss == DacanConfig().discrete_actor_loss
+
+
+def test_a_run_saved_before_the_critic_options_keeps_its_critic():
+    """Runs saved before n_step, critic_trunk and critic_heads existed used the paper's critic and
+    one-step targets: they must restore into that network, not into today's default."""
+    from omegaconf import OmegaConf
+
+    saved = OmegaConf.to_container(compose("agent=dacan").agent)
+    for name in ("n_step", "critic_trunk", "critic_heads"):
+        del saved[name]
+    config = config_lib.to_agent_config(OmegaConf.create(saved))
+    assert (config.n_step, config.critic_trunk, config.critic_heads) == (1, 0, 1)

@@ -45,7 +45,7 @@ class UpdateStepTest(parameterized.TestCase):
     def test_update_step_jit_equivalence_shapes_and_polyak(self, num_continuous, shared_torso):
         tau = 0.05
         spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
-        agent = make("dacan", spec, DacanConfig(tau=tau, shared_torso=shared_torso, **SMALL))
+        agent = make("dacan", spec, DacanConfig.paper_critic(tau=tau, shared_torso=shared_torso, **SMALL))
         state = agent.init(jax.random.key(0))
         batch = make_batch(3, num_continuous)
 
@@ -79,7 +79,7 @@ class UpdateStepTest(parameterized.TestCase):
     @parameterized.parameters(1, 2)
     def test_continuous_actor_update_raises_q_at_its_output(self, num_continuous):
         spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
-        agent = make("dacan", spec, DacanConfig(actor_learning_rate=1e-3, **SMALL))
+        agent = make("dacan", spec, DacanConfig.paper_critic(actor_learning_rate=1e-3, **SMALL))
         networks = agent.networks
         state = agent.init(jax.random.key(1))
         batch = make_batch(3, num_continuous, batch_size=16, seed=1)
@@ -93,7 +93,7 @@ class UpdateStepTest(parameterized.TestCase):
 
     def test_discrete_actor_update_raises_probability_of_positive_advantage(self):
         spec = EnvSpec(OBS_SHAPE, 4, 1)
-        agent = make("dacan", spec, DacanConfig(actor_learning_rate=1e-3, **SMALL))
+        agent = make("dacan", spec, DacanConfig.paper_critic(actor_learning_rate=1e-3, **SMALL))
         networks = agent.networks
         state = agent.init(jax.random.key(2))
         batch = make_batch(4, 1, batch_size=8, seed=2, same_obs=True)
@@ -118,7 +118,7 @@ class UpdateStepTest(parameterized.TestCase):
 
     def test_jitted_update_step_donates_and_runs(self):
         spec = EnvSpec(OBS_SHAPE, 2, 1)
-        agent = make("dacan", spec, DacanConfig(**SMALL))
+        agent = make("dacan", spec, DacanConfig.paper_critic(**SMALL))
         state = agent.init(jax.random.key(3))
         for seed in range(3):
             state, metrics = agent.update_step(state, make_batch(2, 1, seed=seed))
@@ -130,7 +130,7 @@ class ActTest(parameterized.TestCase):
     @parameterized.parameters("simplex", "gaussian", "ou")
     def test_act_greedy_and_exploring(self, noise_kind):
         spec = EnvSpec(OBS_SHAPE, 3, 2)
-        agent = make("dacan", spec, DacanConfig(noise=NoiseConfig(noise_kind, scale=0.5), **SMALL))
+        agent = make("dacan", spec, DacanConfig.paper_critic(noise=NoiseConfig(noise_kind, scale=0.5), **SMALL))
         state = agent.init(jax.random.key(0))
         obs = make_batch(3, 2, batch_size=1).obs[0]
         networks = agent.networks
@@ -162,9 +162,9 @@ def test_make_rejects_unknown_agent_and_bad_config():
     with pytest.raises(ValueError, match="unknown agent 'sac'; valid agents: dacan"):
         make("sac", spec)
     with pytest.raises(ValueError, match="tau=0"):
-        make("dacan", spec, DacanConfig(tau=0.0))
+        make("dacan", spec, DacanConfig.paper_critic(tau=0.0))
     with pytest.raises(ValueError, match="unknown noise kind 'pink'"):
-        make("dacan", spec, DacanConfig(noise=NoiseConfig("pink")))
+        make("dacan", spec, DacanConfig.paper_critic(noise=NoiseConfig("pink")))
 
 
 def test_paper_config_is_section_10():
@@ -271,7 +271,7 @@ def test_update_step_equals_the_straightforward_version(num_continuous):
                               for j in range(layer["bias"].shape[0])], axis=-1)
 
     spec = EnvSpec(OBS_SHAPE, 3, num_continuous)
-    config = DacanConfig(tau=0.05, max_grad_norm=1.0, **SMALL)
+    config = DacanConfig.paper_critic(tau=0.05, max_grad_norm=1.0, **SMALL)
     agent = make("dacan", spec, config)
     networks = agent.networks
     straight = Straightforward(networks.num_discrete, networks.num_continuous, networks.shared_torso,

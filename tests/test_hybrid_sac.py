@@ -148,7 +148,7 @@ def test_hybrid_sac_solves_the_hybrid_probe():
 
 
 def test_dacan_expected_discrete_actor_solves_the_probe():
-    config = DacanConfig(tau=0.01, critic_learning_rate=1e-3, actor_learning_rate=1e-3, torso_features=64,
+    config = DacanConfig.paper_critic(tau=0.01, critic_learning_rate=1e-3, actor_learning_rate=1e-3, torso_features=64,
                          actor_to_critic=64, noise=NoiseConfig("gaussian", scale=0.3), discrete_actor_loss="expected")
     greedy = probe_run("dacan", config)
     print(f"DACAN (expected discrete actor) greedy return on the probe: {greedy:.3f}")
@@ -179,7 +179,7 @@ def test_expected_discrete_actor_gradient_has_lower_variance_than_sampled():
 
     variances = []
     for mode in ("sampled", "expected"):
-        config = DacanConfig(**SMALL, discrete_actor_loss=mode)
+        config = DacanConfig.paper_critic(**SMALL, discrete_actor_loss=mode)
         agent = make("dacan", SPEC, config)
         state = agent.init(jax.random.key(0))
         loss_fn = make_loss_fn(make_networks(SPEC, config), config)

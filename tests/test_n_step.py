@@ -109,7 +109,7 @@ def test_one_step_batches_carry_no_discount():
 SPEC = EnvSpec((36, 36, 2), 4, 1, ("NoOp", "Shoot", "WalkAndShoot", "Walk"), 10.0, (-8.0, -4.0, -2.0, 2.0, 4.0, 8.0))
 SMALL = dict(torso_features=32, actor_to_critic=32)
 TARGET_CONFIGS = {
-    "dacan": DacanConfig(**SMALL),
+    "dacan": DacanConfig.paper_critic(**SMALL),
     "dacan_trunk_twin": DacanConfig(**SMALL, critic_trunk=16, critic_heads=2),
     "ddqn": DdqnConfig(torso_features=32),
     "hybrid_sac": HybridSacConfig(**SMALL),
@@ -194,7 +194,7 @@ PROBE_DACAN = dict(tau=0.01, critic_learning_rate=1e-3, actor_learning_rate=1e-3
 
 
 @pytest.mark.parametrize("agent_name, config, num_continuous, floor", [
-    ("dacan", DacanConfig(**PROBE_DACAN), 1, 0.8),
+    ("dacan", DacanConfig.paper_critic(**PROBE_DACAN), 1, 0.8),
     ("dacan", DacanConfig(**PROBE_DACAN, n_step=3, critic_trunk=32, critic_heads=2), 1, 0.8),
     ("ddqn", DdqnConfig(learning_rate=1e-3, torso_features=64, target_update_period=50, epsilon_decay_updates=1500,
                         gamma=0.9), 0, 0.9),

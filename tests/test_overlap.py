@@ -19,7 +19,7 @@ def same(a, b) -> bool:
 @pytest.fixture
 def probe_agent():
     env = HybridProbeEnv(num_discrete=3, num_continuous=1)
-    return env, make("dacan", spec_from_env(env), DacanConfig(torso_features=64, actor_to_critic=64))
+    return env, make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=64, actor_to_critic=64))
 
 
 def test_overlap_acts_on_the_second_device_one_update_old(probe_agent):

@@ -13,7 +13,7 @@ from dacan_jax.noise import NoiseConfig
 from dacan_jax.replay import ReplayBuffer
 
 # A small network and a fast schedule: the probe tests the losses, not the paper's capacity.
-PROBE_CONFIG = DacanConfig(
+PROBE_CONFIG = DacanConfig.paper_critic(
     tau=0.01,
     critic_learning_rate=1e-3,
     actor_learning_rate=1e-3,

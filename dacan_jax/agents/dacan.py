@@ -49,7 +49,7 @@ class DacanConfig:
     critic_learning_rate: float = 2.5e-4  # paper: 1e-7 for every network
     actor_learning_rate: float = 2.5e-4
     max_grad_norm: float | None = 10.0  # paper: none
-    entropy_coef: float = 0.0  # bonus on the discrete policy's entropy; paper: none
+    entropy_coef: float = 0.01  # bonus on the discrete policy's entropy; paper: none
     # While exploring, a_d is uniform with this probability, else drawn from mu_d; paper: 0.
     # The critic's target maxes over every discrete action and the sampled -log pi * A loss
     # never raises an action that is never taken: epsilon keeps all of them in the data.
@@ -57,16 +57,16 @@ class DacanConfig:
     shared_torso: bool = True
     # "sampled": the paper's -log pi(a_i|s_i) A(s_i, a_i) at the stored action; "expected": the exact
     # expectation -sum_k pi_k(s_i) A(s_i, k) over every discrete action (the critic scores them all).
-    discrete_actor_loss: str = "sampled"
+    discrete_actor_loss: str = "expected"  # paper: "sampled"
     torso_features: int = 1568
-    actor_to_critic: int = 1568  # the critic's layer after the features (with critic_trunk: its hidden width)
+    actor_to_critic: int = 1024  # the critic's layer after the features (with critic_trunk: its hidden width); paper: 1568
     noise: NoiseConfig = NoiseConfig()
-    n_step: int = 1  # n-step returns (the replay buffer forms them); paper: 1
+    n_step: int = 3  # n-step returns (the replay buffer forms them); paper: 1
     # 0: the paper's critic; W > 0: DrQ-v2's trunk Linear(W) -> LayerNorm -> tanh before a_c joins.
-    critic_trunk: int = 0
+    critic_trunk: int = 50
     # 2: clipped double Q, two critic heads on one base network, the minimum in the target and for
     # the actors (TD3; DrQ-v2); paper: 1.
-    critic_heads: int = 1
+    critic_heads: int = 2
     # The continuous noise's scale falls linearly from 1x to noise_final_fraction x over this many
     # updates (0: constant, the paper's).
     noise_decay_updates: int = 0
@@ -77,9 +77,17 @@ class DacanConfig:
     @classmethod
     def paper(cls) -> "DacanConfig":
         """Faithful to the paper's section 10 (learning rate 1e-7, tau 0.001, simplex noise)."""
-        return cls(
+        return cls.paper_critic(
             tau=0.001, critic_learning_rate=1e-7, actor_learning_rate=1e-7, max_grad_norm=None, discrete_epsilon=0.0
         )
+
+    @classmethod
+    def paper_critic(cls, **overrides) -> "DacanConfig":
+        """The paper's critic, one-step targets and sampled discrete loss with the learning rate, tau,
+        clipping and epsilon of the default (the trainer's default before the learning issue)."""
+        paper_networks_and_losses = dict(critic_trunk=0, actor_to_critic=1568, critic_heads=1, n_step=1,
+                                         discrete_actor_loss="sampled", entropy_coef=0.0)
+        return cls(**{**paper_networks_and_losses, **overrides})
 
     def validate(self) -> None:
         validate_common(self)

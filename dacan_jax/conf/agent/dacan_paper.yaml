@@ -20,3 +20,4 @@ critic_trunk: 0  # the paper's actor-to-critic layer
 critic_heads: 1
 augmentation: none
 noise_decay_updates: 0
+actor_to_critic: 1568  # the paper's actor-to-critic layer width
