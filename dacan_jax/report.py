@@ -3,9 +3,9 @@
 RUNS are run directories (``runs/...``, written by ``dacan_jax.train``) or result folders
 (``experiments/results/...``, written by ``experiments/summarise.py``), or globs of them. Runs are
 grouped by (experiment, agent), or with ``--group-by config`` by (experiment, agent, composed agent and
-environment config other than the seed, over the keys all those runs have), each such group named by
-the values in which it differs from the other groups of its experiment and agent (so runs made before
-a default changed are told apart).
+environment config other than the seed; a key a run lacks, saved before the field existed, matches any
+value), each such group named by the values in which it differs from the other groups of its
+experiment and agent (so runs made before a default changed are told apart).
 For each group the report gives
 
 - learning curves: the mean over seeds of each run's mean of the last 100 training episodes, on a
@@ -149,9 +149,9 @@ def bootstrap_ci(scores: np.ndarray, statistic, resamples: int = 10_000, seed: i
 
 
 def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
-    """Runs by (experiment, agent), or by (experiment, agent, what sets the config apart) for ``config``:
-    the settings compared are the keys every run of that experiment and agent has, since a run saved
-    before a field existed lacks it."""
+    """Runs by (experiment, agent), or by (experiment, agent, what sets the config apart) for ``config``.
+    Two runs share a group when they agree on every key both have: a run saved before a field existed
+    lacks that key. A group is named by its values that not every group shares."""
     by_agent = defaultdict(list)
     for run in runs:
         by_agent[(run.experiment, run.agent)].append(run)
@@ -159,12 +159,23 @@ def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
         return dict(by_agent)
     named = {}
     for key, group in by_agent.items():
-        shared = set.intersection(*({k for k, _ in r.settings} for r in group))
-        settings = {id(r): tuple((k, v) for k, v in r.settings if k in shared) for r in group}
-        common = set.intersection(*(set(s) for s in settings.values()))
+        configs: list[tuple[dict, list[Run]]] = []
         for run in group:
-            label = " ".join(f"{k}={json.loads(v)}" for k, v in settings[id(run)] if (k, v) not in common)
-            named.setdefault(key + (label,), []).append(run)
+            settings = dict(run.settings)
+            for known, members in configs:
+                if all(known[k] == v for k, v in settings.items() if k in known):
+                    known.update(settings)
+                    members.append(run)
+                    break
+            else:
+                configs.append((settings, [run]))
+        values = defaultdict(set)  # key -> the values the groups that have it hold
+        for known, _ in configs:
+            for k, v in known.items():
+                values[k].add(v)
+        for known, members in configs:
+            label = " ".join(f"{k}={json.loads(v)}" for k, v in sorted(known.items()) if len(values[k]) > 1)
+            named[key + (label,)] = members
     return named
 
 
@@ -208,7 +219,7 @@ def plot(groups: dict, out: Path) -> list[Path]:
         ax.set_xlabel("agent steps")
         ax.set_ylabel(f"{metric_name(experiment)}, mean of the last 100 training episodes")
         ax.set_title(f"{experiment}: mean over seeds, 95% confidence band")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=6)
         fig.tight_layout()
         path = out / f"learning_curves_{experiment}.png"
         fig.savefig(path, dpi=110)
