@@ -9,8 +9,8 @@ experiment and agent (so runs made before a default changed are told apart).
 For each group the report gives
 
 - learning curves: the mean over seeds of each run's mean of the last 100 training episodes, on a
-  common grid of agent steps, with a 95% confidence band (Student's t over seeds); kills on Defend The
-  Center, the return elsewhere;
+  common grid of agent steps, with a 95% confidence band (Student's t over seeds; with fewer than 3
+  seeds, the seeds' range); kills on Defend The Center, the return elsewhere;
 - the final greedy evaluation of each seed (the newest ``evaluation/step_*.json``; a run directory
   without one is evaluated first, ``--episodes`` greedy episodes, unless ``--no-evaluate``), and over
   seeds their mean, interquartile mean (IQM, Agarwal et al. 2021) and 95% percentile-bootstrap
@@ -184,13 +184,16 @@ def summarise_group(runs: list[Run], points: int = 50) -> dict:
     last = min(int(r.steps[-1]) for r in runs if len(r.steps))
     grid = np.linspace(last / points, last, points).round().astype(int)
     curves = np.stack([trailing_mean_curve(r.steps, r.metric, grid) for r in runs])
-    low, high = t_interval(curves)
+    # Student's t with one degree of freedom spans +-12.7 standard errors: with two seeds the band is
+    # their range instead, which says more.
+    low, high = t_interval(curves) if len(runs) >= 3 else (curves.min(0), curves.max(0))
     greedy = np.array([r.greedy for r in runs if r.greedy is not None])
     out = {
         "seeds": [r.seed for r in runs],
         "runs": [r.path.name for r in runs],
         "agent_steps": [r.agent_steps for r in runs],
-        "curve": {"steps": grid.tolist(), "mean": curves.mean(0).tolist(), "low": low.tolist(), "high": high.tolist()},
+        "curve": {"steps": grid.tolist(), "mean": curves.mean(0).tolist(), "low": low.tolist(), "high": high.tolist(),
+                  "band": "95% t-interval" if len(runs) >= 3 else "range of the seeds", "per_seed": curves.tolist()},
         "training_last_100": [float(r.metric[-100:].mean()) for r in runs],
         "greedy_per_seed": [r.greedy for r in runs],
     }
@@ -214,11 +217,11 @@ def plot(groups: dict, out: Path) -> list[Path]:
                 continue
             curve = summary["curve"]
             label = " ".join(key[1:]).strip() + f" ({len(summary['seeds'])} seeds)"
-            ax.plot(curve["steps"], curve["mean"], label=label)
-            ax.fill_between(curve["steps"], curve["low"], curve["high"], alpha=0.2)
+            line, = ax.plot(curve["steps"], curve["mean"], label=label + f", band: {curve['band']}")
+            ax.fill_between(curve["steps"], curve["low"], curve["high"], alpha=0.2, color=line.get_color())
         ax.set_xlabel("agent steps")
         ax.set_ylabel(f"{metric_name(experiment)}, mean of the last 100 training episodes")
-        ax.set_title(f"{experiment}: mean over seeds, 95% confidence band")
+        ax.set_title(f"{experiment}: mean over seeds")
         ax.legend(fontsize=6)
         fig.tight_layout()
         path = out / f"learning_curves_{experiment}.png"
