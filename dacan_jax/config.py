@@ -82,6 +82,8 @@ class TrainConf:
     batch_size: int = 32
     log_every_updates: int = 250
     overlap: bool = False  # act on parameters one update old while the newest update runs
+    # Updates with a non-finite loss or gradient are not applied; this many in a row stop the run.
+    max_nonfinite_updates: int = 20
 
 
 @dataclass
@@ -153,9 +155,12 @@ def validate(cfg: Config) -> None:
     for name, value in (("train.total_steps", t.total_steps), ("train.train_freq", t.train_freq),
                         ("train.batch_size", t.batch_size), ("train.log_every_updates", t.log_every_updates),
                         ("buffer.capacity", b.capacity), ("checkpoint.every_steps", c.every_steps),
-                        ("checkpoint.keep", c.keep), ("env.num_envs", cfg.env.num_envs)):
+                        ("checkpoint.keep", c.keep), ("env.num_envs", cfg.env.num_envs),
+                        ("train.max_nonfinite_updates", t.max_nonfinite_updates)):
         if value < 1:
             raise ValueError(f"{name}={value}; it must be a positive integer")
+    if cfg.seed < 0:
+        raise ValueError(f"seed={cfg.seed}; it must be an integer >= 0")
     if t.learning_starts < 0:
         raise ValueError(f"train.learning_starts={t.learning_starts}; it must be >= 0")
     if t.learning_starts > t.total_steps:

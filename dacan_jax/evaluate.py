@@ -167,12 +167,22 @@ def evaluate(args: dict) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from dacan_jax import faults
+
     logging.getLogger("absl").setLevel(logging.WARNING)
+    signals = faults.StopSignals()  # evaluation writes nothing until the end: a signal stops at once
+    faults.EngineWatchdog.start()
     try:
         return evaluate(parse_args(sys.argv[1:] if argv is None else argv))
     except (UsageError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except faults.Stopped as stop:
+        print(f"stopped by {stop.signal_name} during the evaluation; nothing written", flush=True)
+        return faults.exit_code(stop.signal_name)
+    finally:
+        faults.EngineWatchdog.stop()
+        signals.restore()
 
 
 if __name__ == "__main__":

@@ -33,10 +33,15 @@ class NoiseConfig:
     def validate(self) -> None:
         if self.kind not in NOISE_KINDS:
             raise ValueError(f"unknown noise kind {self.kind!r}; valid kinds: {', '.join(NOISE_KINDS)}")
-        if not self.scale >= 0:
-            raise ValueError(f"noise scale={self.scale!r}; it must be >= 0")
-        if not self.simplex_frequency > 0:
-            raise ValueError(f"simplex_frequency={self.simplex_frequency!r}; it must be > 0")
+        finite = lambda value: value == value and abs(value) != float("inf")  # noqa: E731
+        if not (finite(self.scale) and self.scale >= 0):
+            raise ValueError(f"noise scale={self.scale!r}; it must be a finite number >= 0")
+        if not (finite(self.simplex_frequency) and self.simplex_frequency > 0):
+            raise ValueError(f"simplex_frequency={self.simplex_frequency!r}; it must be a finite number > 0")
+        if not (finite(self.ou_theta) and self.ou_theta >= 0):
+            raise ValueError(f"ou_theta={self.ou_theta!r}; it must be a finite number >= 0")
+        if not (finite(self.ou_dt) and self.ou_dt > 0):
+            raise ValueError(f"ou_dt={self.ou_dt!r}; it must be a finite number > 0")
 
 
 class SimplexState(NamedTuple):

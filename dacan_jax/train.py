@@ -10,13 +10,22 @@ and ``checkpoints/``.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # first of all: a stop signal during the imports below is recorded, not a traceback
+    from dacan_jax.faults import StopSignals
+
+    _SIGNALS = StopSignals(immediate=False)
+
 import collections
+import contextlib
 import csv
+import errno
 import functools
 import logging
 import os
-import signal
+import re
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,7 +44,7 @@ CSV_FIELDS = (
     "epsilon", "alpha_discrete", "alpha_continuous", "steps_per_s",
     # added later: a metrics.csv of an earlier run gains these columns when it is resumed
     "ammo", "health", "td_target_mean", "continuous_abs_mean", "continuous_saturated_frac", "q_overestimation",
-    "observed_return_mean",
+    "observed_return_mean", "engine_restarts", "skipped_updates",
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",
@@ -109,6 +118,40 @@ class Diagnostics:
 
 class UsageError(Exception):
     """A bad value on the command line or in the config: reported in one line, exit code 2."""
+
+
+class RunFailed(Exception):
+    """The run could not go on (a non-finite learner, an engine that keeps failing, a final
+    checkpoint that could not be written): reported in one line, exit code 1."""
+
+
+@contextlib.contextmanager
+def quiet_logging():
+    """No log records within (orbax logs each failed write of its threads with a traceback)."""
+    logging.disable(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def describe_write_error(error: Exception) -> str:
+    """A short reason for a failed write: the OS error where one is named (orbax reports ENOSPC as a
+    ValueError whose text ends in ``[os_error_code='28']``), else the error's first line, cut short."""
+    if isinstance(error, OSError) and error.errno:
+        return f"{errno.errorcode.get(error.errno, error.errno)}: {os.strerror(error.errno)}"
+    found = re.search(r"os_error_code='(\d+)'", str(error))
+    if found:
+        code = int(found.group(1))
+        return f"{errno.errorcode.get(code, code)}: {os.strerror(code)}"
+    first = (str(error).splitlines() or [""])[0]
+    return f"{type(error).__name__}: {first[:160]}"
+
+
+@jax.jit
+def all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+                              if jnp.issubdtype(x.dtype, jnp.floating)] or [jnp.bool_(True)]))
 
 
 def group_choices(group: str) -> list[str]:
@@ -274,6 +317,53 @@ class Checkpointer:
         self.manager.save(step, args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
 
+    def try_save(self, step: int, state, buffer, meta: dict) -> bool:
+        """:meth:`save`, but a failed write (disk full, permissions) is one warning line and False:
+        the previous checkpoints stay as they were, the unfinished directory is removed, and the
+        caller tries again later. Orbax's own report of the failure (tracebacks from its writer
+        threads) goes to ``checkpoint_errors.log`` beside the checkpoints, not to the terminal."""
+        if not bool(all_finite(state.params)):
+            print(f"warning: not saving checkpoint {step}: the training state is not finite", file=sys.stderr, flush=True)
+            return False
+        directory = Path(self.manager.directory)
+        needed = sum(getattr(x, "nbytes", 0) for x in jax.tree.leaves(state))
+        if self.save_buffer:
+            needed += sum(getattr(v, "nbytes", 0) for v in jax.tree.leaves(buffer.state_dict()["arrays"]))
+        free = shutil.disk_usage(directory).free
+        if free < needed:  # a full disk, found before orbax starts writing (and fails in its threads)
+            print(f"warning: checkpoint {step} was not written (ENOSPC: {free / 2**20:.0f} MiB free in {directory}, "
+                  f"about {needed / 2**20:.0f} MiB needed); training goes on and the next interval tries again; "
+                  f"the newest on disk is {self.manager.latest_step()}", file=sys.stderr, flush=True)
+            return False
+        with tempfile.TemporaryFile() as captured, quiet_logging():
+            sys.stderr.flush()
+            saved_fd = os.dup(2)
+            os.dup2(captured.fileno(), 2)
+            try:
+                self.save(step, state, buffer, meta)
+                error = None
+            except Exception as exc:  # orbax reports an OSError as its own ValueError
+                error = exc
+            finally:
+                sys.stderr.flush()
+                os.dup2(saved_fd, 2)
+                os.close(saved_fd)
+            captured.seek(0)
+            report = captured.read()
+        if error is None:
+            sys.stderr.buffer.write(report)
+            return True
+        with contextlib.suppress(OSError):
+            (directory.parent / "checkpoint_errors.log").write_bytes(report + f"{type(error).__name__}: {error}\n".encode())
+        for unfinished in directory.glob(f"{step}.orbax-checkpoint-tmp*"):
+            shutil.rmtree(unfinished, ignore_errors=True)
+        with contextlib.suppress(Exception):
+            self.manager.reload()
+        print(f"warning: checkpoint {step} was not written ({describe_write_error(error)}); training goes on and the "
+              f"next interval tries again; the newest on disk is {self.manager.latest_step()} "
+              f"(details in {directory.parent / 'checkpoint_errors.log'})", file=sys.stderr, flush=True)
+        return False
+
     def restore(self, state_template, buffer=None, step: int | None = None):
         """Restore checkpoint ``step`` (default: the newest) into the structure of ``state_template``;
         fill ``buffer`` from it when one is given and the checkpoint holds one. Returns (state, meta)."""
@@ -302,8 +392,13 @@ class Checkpointer:
         return state, meta
 
 
-def train(cfg, run_dir: Path) -> int:
+def train(cfg, run_dir: Path, signals=None) -> int:
+    """Train as ``cfg`` says, into ``run_dir``; the exit code (0, or 130 / 143 when stopped by
+    SIGINT / SIGTERM after saving). ``signals``: a :class:`dacan_jax.faults.StopSignals` already
+    installed (the CLI installs one before anything else), else one is installed here."""
     import dataclasses
+
+    from dacan_jax import faults
 
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
@@ -339,8 +434,12 @@ def train(cfg, run_dir: Path) -> int:
     else:
         buffer = ReplayPool(num_envs, cfg.buffer.capacity, frame_shape, env_config.frame_stack,
                             agent.action_spec.num_continuous, seed=cfg.seed, **n_step)
-    envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
+    own_signals = signals is None
+    signals = faults.StopSignals() if own_signals else signals
+    faults.EngineWatchdog.start()  # ends the engines even if this process is SIGKILLed
+    envs = None
     try:
+        envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
         # Compiled as one program: the same bits as op-by-op init (tested), 3.5 s less startup
         # (an 8-step run 9.1-9.9 s against 12.2-13.9, three runs each, alternating).
         state = jax.jit(agent.init)(jax.random.key(cfg.seed))
@@ -351,14 +450,24 @@ def train(cfg, run_dir: Path) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
-        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta)
+        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals)
     finally:
-        envs.close()
+        if envs is not None:
+            envs.close()
+        faults.EngineWatchdog.stop()
+        if own_signals:
+            signals.restore()
 
 
-def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> int:
+def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals) -> int:
     """Step ``len(envs)`` engines with one batched ``act`` per step until ``train.total_steps``
-    agent steps (transitions, summed over engines); update every ``train_freq`` of them."""
+    agent steps (transitions, summed over engines); update every ``train_freq`` of them.
+
+    A stop signal ends the loop after the current step with a checkpoint (exit 130 / 143); a
+    checkpoint that cannot be written is a warning and is tried again at the next interval."""
+    from dacan_jax import faults
+    from dacan_jax.envs.vizdoom_env import EngineFailure
+    from dacan_jax.faults import NonFiniteUpdates, NonFiniteWatch
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from dacan_jax.agents.base import jit
@@ -366,12 +475,6 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
 
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("{task.fields[info]}"), TimeRemainingColumn())
-    stop = {"signal": None}
-
-    def on_signal(signum, frame):
-        stop["signal"] = signal.Signals(signum).name
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     step, episodes = int(meta["env_step"]), int(meta["episodes"])
     log = MetricsLog(run_dir, resume_step=step if cfg.resume is not None else None)
     wall_offset = float(meta["wall_time"])
@@ -386,7 +489,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     # The loop's settings as plain ints: an OmegaConf attribute read costs 20 us, and the reads in the
     # loop were 8% of a py-spy profile of training; steps/s did not move measurably (README, Speed and memory).
     total_steps, base_seed = int(cfg.train.total_steps), int(cfg.seed)
-    learning_starts, train_freq, batch_size = int(cfg.train.learning_starts), int(cfg.train.train_freq), int(cfg.train.batch_size)
+    train_freq, batch_size = int(cfg.train.train_freq), int(cfg.train.batch_size)
     log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
     reward_scale = float(cfg.env.reward_scale)
     newest_frame = buffer.newest_frame
@@ -406,12 +509,39 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
 
     saved = {"step": checkpointer.manager.latest_step()}
 
-    def save(at_step: int) -> None:
+    def save(at_step: int) -> bool:
+        """True when checkpoint ``at_step`` is on disk (written now, or already)."""
         if saved["step"] == at_step:
-            return  # this step is on disk already (the last periodic save, or the restored one)
+            return True  # this step is on disk already (the last periodic save, or the restored one)
+        watch.check()  # a run of non-finite updates stops here, before its state is saved
+        with signals.deferred():  # a signal during the write waits for it
+            counters = {"env_step": at_step, "episodes": episodes, "wall_time": wall(),
+                        "engine_restarts": engine_restarts(), "skipped_updates": watch.skipped + int(meta.get("skipped_updates", 0))}
+            if not checkpointer.try_save(at_step, learner.state, buffer, counters):
+                return False
         saved["step"] = at_step
-        checkpointer.save(at_step, learner.state, buffer, {"env_step": at_step, "episodes": episodes, "wall_time": wall()})
         plot_learning_curve(run_dir / "metrics.csv", run_dir / "learning_curve.png", title)
+        return True
+
+    watch = NonFiniteWatch(int(cfg.train.max_nonfinite_updates))
+
+    def newest_checkpoint() -> str:
+        latest = checkpointer.manager.latest_step()
+        if latest is None:
+            return f"{run_dir / 'checkpoints'} holds no checkpoint yet"
+        return f"the newest checkpoint is {run_dir / 'checkpoints' / str(latest)} (resume=RUN_DIR resumes from it)"
+    restarts_before = sum(getattr(env, "engine_restarts", 0) for env in envs.envs)
+
+    def engine_restarts() -> int:
+        """Engines replaced in this run, resumed parts included."""
+        return sum(getattr(env, "engine_restarts", 0) for env in envs.envs) - restarts_before + int(meta.get("engine_restarts", 0))
+    # A run resumed without its buffer (checkpoint.save_buffer=false) fills it again before updating.
+    if cfg.resume is not None and len(buffer) == 0 and step > 0:
+        learning_starts_at = step + int(cfg.train.learning_starts)
+        print(f"the checkpoint holds no replay buffer: collecting {int(cfg.train.learning_starts)} transitions "
+              f"before the first update", flush=True)
+    else:
+        learning_starts_at = int(cfg.train.learning_starts)
 
     def new_noise(episode: int):
         return learner.init_noise(jax.random.fold_in(noise_key, episode))
@@ -429,15 +559,23 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
     recent_returns = collections.deque((float(r["return"]) for r in log.last_episodes), maxlen=100)
     recent_kills = collections.deque((float(r["kills"]) for r in log.last_episodes), maxlen=100)
     rate_step, rate_time = step, time.perf_counter()
-    interrupted = False
+    interrupted, failure, save_on_failure = False, None, True
     try:
-        with Progress(*columns, disable=not sys.stdout.isatty()) as progress:
+        with signals.deferred(), Progress(*columns, disable=not sys.stdout.isatty()) as progress:
             task = progress.add_task(title, total=total_steps, completed=step, info="")
             while step < total_steps:
                 action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
                 discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
+                if not np.isfinite(continuous).all():  # finite updates can still diverge (a learning rate far too large)
+                    failure, save_on_failure = (f"the policy's continuous action is {continuous.tolist()} at step {step}: its "
+                                                f"parameters have diverged ({watch.skipped} updates skipped as non-finite)"), False
+                    break
                 env_actions = [agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)]
-                results = envs.step(env_actions)
+                try:
+                    results = envs.step(env_actions)
+                except EngineFailure as error:
+                    failure, save_on_failure = f"{error}; stopped at step {step}", True
+                    break
                 diagnostics.on_action(np.concatenate([a_c for _, a_c in env_actions]))
                 done_envs = []
                 for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
@@ -453,23 +591,31 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                         episodes += 1
                         log.write(kind="episode", step=step, wall_time=wall(), episode=episodes,
                                   **{"return": episode_return[i]}, kills=info["kills"], length=episode_length[i],
-                                  ammo=info.get("ammo"), health=info.get("health"))
+                                  ammo=info.get("ammo"), health=info.get("health"),
+                                  engine_restarts=engine_restarts())
                         diagnostics.on_episode_end(i)
                         recent_returns.append(episode_return[i])
                         recent_kills.append(info["kills"])
-                        obs[i] = envs.envs[i].reset(seed=base_seed + next_episode_seed)[0]
+                        try:
+                            obs[i] = envs.envs[i].reset(seed=base_seed + next_episode_seed)[0]
+                        except EngineFailure as error:
+                            failure, save_on_failure = f"{error}; stopped at step {step}", True
+                            break
                         done_envs.append((i, next_episode_seed))
                         next_episode_seed += 1
                         episode_return[i], episode_length[i] = 0.0, 0
-                    if update_due(step, learning_starts, train_freq, buffer):
+                    if update_due(step, learning_starts_at, train_freq, buffer):
                         metrics = learner.update(buffer.sample(batch_size))
                         updates += 1  # counted here: reading learner.state.step would wait for the update
+                        watch.push(updates, metrics)
                         if updates % log_every_updates == 0:
                             now = time.perf_counter()
                             rate = (step - rate_step) / max(now - rate_time, 1e-9)
                             rate_step, rate_time = step, now
                             values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
                             values.update(diagnostics.row(learner.state))
+                            watch.check()
+                            values["skipped_updates"] = watch.skipped + int(meta.get("skipped_updates", 0))
                             log.write(kind="train", step=step, wall_time=wall(), updates=updates,
                                       steps_per_s=rate, **values)
                             line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
@@ -479,57 +625,82 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta) -> in
                                 print(line, flush=True)
                     if step % checkpoint_every == 0:
                         save(step)
+                if failure is not None:
+                    break
                 for i, seed in done_envs:  # a fresh noise process for each new episode
                     noise_state = jax.tree.map(lambda all_, new: all_.at[i].set(new), noise_state, new_noise(seed))
                 progress.update(task, completed=step)
-                if stop["signal"] is not None:
+                if signals.requested is not None:
                     interrupted = True
                     break
-        save(step)
+            final_saved = save(step) if save_on_failure else False
+    except NonFiniteUpdates as error:
+        raise RunFailed(f"{error}; stopped at step {step} without saving; {newest_checkpoint()}") from None
     finally:
         log.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    if failure is not None:
+        raise RunFailed(f"{failure}; " + (f"checkpoint {step} saved. Resume with: python -m dacan_jax.train resume={run_dir}"
+                                          if final_saved else f"not saved; {newest_checkpoint()}"))
+    if not final_saved:
+        raise RunFailed(f"the final checkpoint (step {step}) could not be written; {newest_checkpoint()}")
     if interrupted:
-        print(f"stopped by {stop['signal']} at step {step}; checkpoint saved. "
-              f"Resume with: python -m dacan_jax.train resume={run_dir}", flush=True)
+        print(f"stopped by {signals.requested} at step {step}; checkpoint saved in {run_dir / 'checkpoints' / str(step)}. "
+              f"Resume with: {resume}", flush=True)
     mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
     print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
           f"episodes {np.mean(recent_returns or [float('nan')]):.2f}, mean kills {mean_kills:.2f}", flush=True)
-    return 0
+    return faults.exit_code(signals.requested) if interrupted else 0
 
 
-def main() -> int:
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
+def main(signals=None) -> int:
+    from dacan_jax import faults
 
-    from dacan_jax import config as config_lib
-
-    try:
-        argv = prepare_argv(sys.argv[1:])
-        config_lib.register()
-        check_composition(argv)
-    except UsageError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    signals = signals if signals is not None else faults.StopSignals(immediate=False)
+    signals.immediate = True  # until training begins there is nothing to save: a signal stops at once
     code = {"rc": 0}
-
-    @hydra.main(version_base="1.3", config_path="conf", config_name="config")
-    def _entry(cfg) -> None:
-        try:
-            code["rc"] = train(cfg, Path(HydraConfig.get().runtime.output_dir))
-        except (UsageError, ValueError) as error:
-            print(f"error: {error}", file=sys.stderr)
-            code["rc"] = 2
-
-    sys.argv = [sys.argv[0]] + argv
     try:
-        _entry()
-    except SystemExit as exit_:
-        return int(exit_.code or 0) or code["rc"]
-    return code["rc"]
+        signals.check()  # one that arrived while the modules were imported
+        import hydra
+        from hydra.core.hydra_config import HydraConfig
+
+        from dacan_jax import config as config_lib
+
+        try:
+            argv = prepare_argv(sys.argv[1:])
+            config_lib.register()
+            check_composition(argv)
+        except UsageError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+
+        @hydra.main(version_base="1.3", config_path="conf", config_name="config")
+        def _entry(cfg) -> None:
+            try:
+                code["rc"] = train(cfg, Path(HydraConfig.get().runtime.output_dir), signals)
+            except (UsageError, ValueError) as error:
+                print(f"error: {error}", file=sys.stderr)
+                code["rc"] = 2
+            except RunFailed as error:
+                print(f"error: {error}", file=sys.stderr)
+                code["rc"] = 1
+            except faults.Stopped as stop:
+                code["stopped"] = stop
+
+        sys.argv = [sys.argv[0]] + argv
+        try:
+            _entry()
+        except SystemExit as exit_:
+            code["rc"] = int(exit_.code or 0) or code["rc"]
+        if "stopped" in code:
+            raise code["stopped"]
+        return code["rc"]
+    except faults.Stopped as stop:
+        print(f"stopped by {stop.signal_name} before training began; nothing new to save", flush=True)
+        return faults.exit_code(stop.signal_name)
+    finally:
+        signals.restore()
 
 
 if __name__ == "__main__":
     os.environ.setdefault("HYDRA_FULL_ERROR", "0")
-    raise SystemExit(main())
+    raise SystemExit(main(_SIGNALS))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import warnings
 from typing import Any, Callable, Generic, NamedTuple, TypeVar
 
@@ -70,9 +71,24 @@ class Agent(NamedTuple):
     q_taken: Callable[[Any, Any], jax.Array] | None = None
 
 
-def polyak(online: T, target: T, tau: float) -> T:
-    """theta' <- tau * theta + (1 - tau) * theta' (DDPG's convention; the paper's eq. swaps tau)."""
-    return optax.incremental_update(online, target, step_size=tau)
+def polyak(online: T, target: T, tau: float, apply=None) -> T:
+    """theta' <- tau * theta + (1 - tau) * theta' (DDPG's convention; the paper's eq. swaps tau).
+    ``apply`` (a traced bool): False leaves theta' as it is (a skipped, non-finite update)."""
+    step_size = tau if apply is None else jnp.where(apply, tau, 0.0)
+    return optax.incremental_update(online, target, step_size=step_size)
+
+
+def update_is_finite(metrics: dict, *grads) -> jax.Array:
+    """() bool: every scalar in ``metrics`` (the losses among them) and every gradient is finite.
+
+    A gradient tree is judged by its global norm, the same expression the optimizer's clipping
+    computes, so XLA computes it once. An update for which this is False is not applied:
+    :meth:`Adam.step` and :func:`polyak` take it as ``apply``, and ``metrics["update_ok"]`` reports it
+    (``dacan_jax.faults.NonFiniteWatch`` counts them on the host).
+    """
+    checks = [jnp.isfinite(v) for v in metrics.values() if jnp.ndim(v) == 0]
+    checks += [jnp.isfinite(optax.tree.norm(g)) for g in grads]
+    return jnp.all(jnp.stack(checks))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,8 +116,9 @@ class Adam:
     def init(self, params) -> optax.OptState:
         return self.reference.init(params)
 
-    def step(self, grads, state: optax.OptState, params):
-        """(new params, new state) from the gradients."""
+    def step(self, grads, state: optax.OptState, params, apply=None):
+        """(new params, new state) from the gradients; with ``apply`` False (a traced bool, see
+        :func:`update_is_finite`) the params and the state as they were."""
         clipped = self.max_grad_norm is not None
         adam_chain = state[1] if clipped else state  # (ScaleByAdamState, EmptyState of the learning rate)
         moments = adam_chain[0]
@@ -110,14 +127,20 @@ class Adam:
             norm = optax.tree.norm(grads)
             scale = jnp.where(norm < self.max_grad_norm, 1.0, self.max_grad_norm / norm)
         count = optax.safe_increment(moments.count)
+        if apply is not None:
+            count = jnp.where(apply, count, moments.count)
         correction1 = 1 - self.b1 ** count.astype(jnp.float32)
         correction2 = 1 - self.b2 ** count.astype(jnp.float32)
 
         def one_array(g, m, v, p):
             g = g * scale
-            m = self.b1 * m + (1 - self.b1) * g
-            v = self.b2 * v + (1 - self.b2) * jnp.square(g)
-            return m, v, p - self.learning_rate * (m / correction1) / (jnp.sqrt(v / correction2) + self.eps)
+            m_new = self.b1 * m + (1 - self.b1) * g
+            v_new = self.b2 * v + (1 - self.b2) * jnp.square(g)
+            p_new = p - self.learning_rate * (m_new / correction1) / (jnp.sqrt(v_new / correction2) + self.eps)
+            if apply is None:
+                return m_new, v_new, p_new
+            # Selected in the same elementwise loop as the update itself.
+            return jnp.where(apply, m_new, m), jnp.where(apply, v_new, v), jnp.where(apply, p_new, p)
 
         out = jax.tree.map(one_array, grads, moments.mu, moments.nu, params)
         mu, nu, params = jax.tree.transpose(jax.tree.structure(grads), jax.tree.structure((0, 0, 0)), out)
@@ -131,9 +154,22 @@ def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> Adam:
 
 
 def validate_common(config) -> None:
-    """The checks every agent config shares, for the fields it has: gamma in [0, 1], tau in (0, 1],
-    every ``*learning_rate`` > 0, ``max_grad_norm`` > 0 or None; a ``ValueError`` naming the value."""
+    """The checks every agent config shares, for the fields it has: every float finite, widths and
+    periods >= 1, ``*_updates`` >= 0, ``entropy_coef`` >= 0, gamma in [0, 1], tau in (0, 1], every
+    ``*learning_rate`` > 0, ``max_grad_norm`` > 0 or None; a ``ValueError`` naming the value."""
     fields = {f.name for f in dataclasses.fields(config)}
+    for name in sorted(fields):  # NaN and infinity pass every range check below: refuse them first
+        value = getattr(config, name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{name}={value!r}; it must be a finite number")
+    for name in sorted(fields & {"torso_features", "actor_to_critic", "critic_heads", "target_update_period"}):
+        if not getattr(config, name) >= 1:
+            raise ValueError(f"{name}={getattr(config, name)!r}; it must be an integer >= 1")
+    for name in sorted(f for f in fields if f.endswith("_updates")):
+        if not getattr(config, name) >= 0:
+            raise ValueError(f"{name}={getattr(config, name)!r}; it must be >= 0")
+    if "entropy_coef" in fields and not config.entropy_coef >= 0:
+        raise ValueError(f"entropy_coef={config.entropy_coef!r}; it must be >= 0")
     if "gamma" in fields and not 0.0 <= config.gamma <= 1.0:
         raise ValueError(f"gamma={config.gamma!r}; it must lie in [0, 1]")
     if "tau" in fields and not 0.0 < config.tau <= 1.0:

@@ -29,7 +29,7 @@ import optax
 
 from dacan_jax.agents.base import (
     Action, ActionSpec, Agent, OnlineAndTarget, augment_batch, bootstrap_discount, entropy, explore_continuous,
-    linear_schedule, make_agent, make_optimizer, polyak, validate_augmentation, validate_common,
+    linear_schedule, make_agent, make_optimizer, polyak, update_is_finite, validate_augmentation, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
@@ -278,13 +278,15 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         key, k_augment = jax.random.split(state.key)
         batch = augment_batch(config.augmentation, k_augment, batch)
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
-        discrete, discrete_os = discrete_opt.step(grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor)
+        ok = update_is_finite(metrics, grads.critic, grads.discrete_actor, grads.continuous_actors)
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
+        discrete, discrete_os = discrete_opt.step(grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor, ok)
         continuous, continuous_os = continuous_opt.step(
-            grads.continuous_actors, state.opt_states.continuous_actors, online.continuous_actors
+            grads.continuous_actors, state.opt_states.continuous_actors, online.continuous_actors, ok
         )
         online = HybridParams(critic, discrete, continuous)
-        target = polyak(online, target, config.tau)  # all three target networks at once
+        target = polyak(online, target, config.tau, ok)  # all three target networks at once
+        metrics["update_ok"] = ok
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         new_state = DacanState(
             OnlineAndTarget(online, target),

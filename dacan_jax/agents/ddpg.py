@@ -26,7 +26,8 @@ import optax
 
 from dacan_jax.agents.action_maps import ButtonMapping
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
+    update_is_finite, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
@@ -168,10 +169,14 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
         # One optimizer per network (vmapped), so gradient clipping is per network too.
-        critic, critic_os = jax.vmap(critic_opt.step)(grads.critic, state.opt_states.critic, online.critic)
-        actors, actor_os = jax.vmap(actor_opt.step)(grads.actors, state.opt_states.actors, online.actors)
+        ok = update_is_finite(metrics, grads)  # any pair's non-finite update skips all of them
+        step = jax.vmap(critic_opt.step, in_axes=(0, 0, 0, None))
+        critic, critic_os = step(grads.critic, state.opt_states.critic, online.critic, ok)
+        actors, actor_os = jax.vmap(actor_opt.step, in_axes=(0, 0, 0, None))(grads.actors, state.opt_states.actors,
+                                                                             online.actors, ok)
         online = ActorCriticParams(critic, actors)
-        target = polyak(online, target, config.tau)
+        target = polyak(online, target, config.tau, ok)
+        metrics["update_ok"] = ok
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)
         return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics

@@ -22,7 +22,8 @@ import optax
 
 from dacan_jax.agents.action_maps import TurnTable
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, make_agent, make_optimizer, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, make_agent, make_optimizer, update_is_finite,
+    validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import QNetwork
@@ -123,7 +124,9 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
     def update_step(state: DdqnState, batch: Batch) -> tuple[DdqnState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        online, opt_state = optimizer.step(grads, state.opt_state, online)
+        ok = update_is_finite(metrics, grads)
+        online, opt_state = optimizer.step(grads, state.opt_state, online, ok)
+        metrics["update_ok"] = ok
         step = state.step + 1
         target = optax.periodic_update(online, target, step, config.target_update_period)  # hard copy every N
         metrics["grad_norm_critic"] = optax.tree.norm(grads)

@@ -33,7 +33,8 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, entropy, make_agent, make_optimizer, polyak, validate_common,
+    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, entropy, make_agent, make_optimizer, polyak,
+    update_is_finite, validate_common,
 )
 from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
@@ -265,11 +266,16 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
         online, target_critic = state.params
         key, k_loss = jax.random.split(state.key)
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target_critic, batch, k_loss)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
-        policy, policy_os = policy_opt.step(grads.policy, state.opt_states.policy, online.policy)
+        ok = update_is_finite(metrics, grads.critic, grads.policy, grads.log_alpha)
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
+        policy, policy_os = policy_opt.step(grads.policy, state.opt_states.policy, online.policy, ok)
         alpha_updates, alpha_os = alpha_opt.update(grads.log_alpha, state.opt_states.log_alpha, online.log_alpha)
-        online = HybridSacParams(critic, policy, optax.apply_updates(online.log_alpha, alpha_updates))
-        target_critic = polyak(online.critic, target_critic, config.tau)
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old)  # two scalars
+        log_alpha = keep(optax.apply_updates(online.log_alpha, alpha_updates), online.log_alpha)
+        alpha_os = keep(alpha_os, state.opt_states.log_alpha)
+        online = HybridSacParams(critic, policy, log_alpha)
+        target_critic = polyak(online.critic, target_critic, config.tau, ok)
+        metrics["update_ok"] = ok
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         new_state = HybridSacState(OnlineAndTarget(online, target_critic),
                                    HybridSacOptStates(critic_os, policy_os, alpha_os), state.step + 1, key)

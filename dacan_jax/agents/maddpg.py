@@ -22,6 +22,7 @@ import optax
 
 from dacan_jax.agents.base import (
     Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
+    update_is_finite,
 )
 from dacan_jax.agents.dacan import mixed_continuous_actions
 from dacan_jax.agents.ddpg import (
@@ -90,11 +91,14 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
     def update_step(state: MaddpgState, batch: Batch) -> tuple[MaddpgState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic)
+        ok = update_is_finite(metrics, grads.critic, grads.actors)
+        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
         # One optimizer per actor (vmapped), so each actor's gradient is clipped on its own.
-        actors, actor_os = jax.vmap(actor_opt.step)(grads.actors, state.opt_states.actors, online.actors)
+        actors, actor_os = jax.vmap(actor_opt.step, in_axes=(0, 0, 0, None))(grads.actors, state.opt_states.actors,
+                                                                             online.actors, ok)
         online = ActorCriticParams(critic, actors)
-        target = polyak(online, target, config.tau)
+        target = polyak(online, target, config.tau, ok)
+        metrics["update_ok"] = ok
         metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
         key, _ = jax.random.split(state.key)
         return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics

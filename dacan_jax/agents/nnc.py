@@ -23,6 +23,7 @@ import optax
 
 from dacan_jax.agents.base import (
     Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
+    update_is_finite,
 )
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
 from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
@@ -63,7 +64,6 @@ class NncConfig:
                    self.epsilon_end, self.epsilon_decay_updates, self.torso_features).validate()
         DdpgConfig(self.gamma, self.tau, self.learning_rate, self.learning_rate, self.max_grad_norm, self.shared_torso,
                    self.torso_features, self.actor_to_critic, self.noise).validate()
-        validate_common(self)
         validate_common(self)
 
 
@@ -124,14 +124,16 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
     def update_step(state: NncState, batch: Batch) -> tuple[NncState, dict]:
         online, target = state.params
         grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        q, q_os = q_opt.step(grads.q, state.opt_states.q, online.q)
+        ok = update_is_finite(metrics, grads.q, grads.actor_critic.critic, grads.actor_critic.actors)
+        q, q_os = q_opt.step(grads.q, state.opt_states.q, online.q, ok)
         ac_os = state.opt_states.actor_critic
-        critic, critic_os = critic_opt.step(grads.actor_critic.critic, ac_os.critic, online.actor_critic.critic)
-        actors, actor_os = actor_opt.step(grads.actor_critic.actors, ac_os.actors, online.actor_critic.actors)
+        critic, critic_os = critic_opt.step(grads.actor_critic.critic, ac_os.critic, online.actor_critic.critic, ok)
+        actors, actor_os = actor_opt.step(grads.actor_critic.actors, ac_os.actors, online.actor_critic.actors, ok)
         online = NncParams(q, ActorCriticParams(critic, actors))
         step = state.step + 1
         target = NncParams(optax.periodic_update(online.q, target.q, step, config.target_update_period),
-                           polyak(online.actor_critic, target.actor_critic, config.tau))
+                           polyak(online.actor_critic, target.actor_critic, config.tau, ok))
+        metrics["update_ok"] = ok
         metrics["epsilon"] = epsilon(step)
         metrics["grad_norm_critic"] = optax.tree.norm(grads.actor_critic.critic)
         key, _ = jax.random.split(state.key)

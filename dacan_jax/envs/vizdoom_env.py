@@ -23,6 +23,8 @@ import gymnasium as gym
 import numpy as np
 import vizdoom as vzd
 
+from dacan_jax import faults
+
 # Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6).
 DISCRETE_ACTION_BUTTONS: dict[str, tuple[str, ...]] = {
     "NoOp": (),
@@ -49,6 +51,15 @@ CONTINUOUS_BUTTONS = ("TURN_LEFT_RIGHT_DELTA", "LOOK_UP_DOWN_DELTA")
 INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
 POSE_VARIABLES = ("ANGLE", "PITCH")
 INFO_KEYS = (*INFO_VARIABLES, *(v.lower() for v in POSE_VARIABLES))
+
+# An engine that exits or crashes raises one of these from the next call into it.
+ENGINE_ERRORS = (vzd.ViZDoomUnexpectedExitException, vzd.ViZDoomIsNotRunningException, vzd.ViZDoomErrorException,
+                 vzd.MessageQueueException, vzd.SharedMemoryException)
+MAX_CONSECUTIVE_RESTARTS = 3  # engine restarts without a finished episode between them, before giving up
+
+
+class EngineFailure(RuntimeError):
+    """The engine kept failing: restarted ``MAX_CONSECUTIVE_RESTARTS`` times without a finished episode."""
 
 
 def available_scenarios() -> list[str]:
@@ -210,6 +221,9 @@ class HybridDoomEnv(gym.Env):
         )
 
         self._variables = [getattr(vzd.GameVariable, v) for v in (*INFO_VARIABLES.values(), *POSE_VARIABLES)]
+        self.engine_restarts = 0  # engines that exited or crashed and were replaced
+        self._consecutive_restarts = 0
+        self.engine_pids: set[int] = set()
         self.game = self._make_game()
         # Ends the engine process when the env is garbage-collected without close().
         self._finalizer = weakref.finalize(self, self.game.close)
@@ -250,17 +264,42 @@ class HybridDoomEnv(gym.Env):
             game.set_episode_timeout(cfg.episode_timeout)
         if cfg.seed is not None:
             game.set_seed(int(cfg.seed) % (2**31))
-        game.init()
+        known = faults.child_pids("vizdoom")
+        with faults.shielded():  # Ctrl-C reaches the trainer, which ends the engine itself
+            game.init()
+        self.engine_pids = faults.child_pids("vizdoom") - known
+        faults.EngineWatchdog.register(self.engine_pids)
         return game
+
+    def _restart_engine(self, error: Exception) -> None:
+        """Replace an engine that exited or crashed; raise :class:`EngineFailure` after
+        ``MAX_CONSECUTIVE_RESTARTS`` restarts without a finished episode between them."""
+        self.engine_restarts += 1
+        self._consecutive_restarts += 1
+        if self._consecutive_restarts > MAX_CONSECUTIVE_RESTARTS:
+            raise EngineFailure(f"the ViZDoom engine failed {self._consecutive_restarts} times in a row "
+                                f"(last: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})")
+        try:
+            self.game.close()
+        except Exception:  # the engine is gone already
+            pass
+        self._finalizer.detach()
+        self.game = self._make_game()
+        self._finalizer = weakref.finalize(self, self.game.close)
 
     # -- gymnasium API -------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if seed is not None:
-            self.game.set_seed(int(seed) % (2**31))
-        self.game.new_episode()
-        self._frames[:] = self._observe_frame()  # pad the stack with the first frame
+        while True:  # _restart_engine gives up, raising, after MAX_CONSECUTIVE_RESTARTS
+            try:
+                if seed is not None:
+                    self.game.set_seed(int(seed) % (2**31))
+                self.game.new_episode()
+                self._frames[:] = self._observe_frame()  # pad the stack with the first frame
+                break
+            except ENGINE_ERRORS as error:
+                self._restart_engine(error)
         self._needs_reset = False
         return self._observation(), self._info()
 
@@ -270,17 +309,27 @@ class HybridDoomEnv(gym.Env):
         discrete, continuous = self.check_action(action)
         buttons = self._discrete_table[discrete].copy()
         buttons[self._first_continuous :] = continuous * self._continuous_scale
-        reward = float(self.game.make_action(buttons.tolist(), self.config.frame_skip))
-        finished = self.game.is_episode_finished()
-        # A timeout is a truncation (bootstrap through it); death or the goal is a termination.
-        truncated = finished and self.game.is_episode_timeout_reached() and not self.game.is_player_dead()
-        terminated = finished and not truncated
-        # After the last tic the engine has no state: the final observation repeats the last frame.
-        frame = self._frames[-1].copy() if finished else self._observe_frame()
+        try:
+            reward = float(self.game.make_action(buttons.tolist(), self.config.frame_skip))
+            finished = self.game.is_episode_finished()
+            # A timeout is a truncation (bootstrap through it); death or the goal is a termination.
+            truncated = finished and self.game.is_episode_timeout_reached() and not self.game.is_player_dead()
+            terminated = finished and not truncated
+            # After the last tic the engine has no state: the final observation repeats the last frame.
+            frame = self._frames[-1].copy() if finished else self._observe_frame()
+            info = self._info()
+        except ENGINE_ERRORS as error:
+            # The episode in flight ends as truncated, on its last frames; the next reset plays on
+            # a new engine. ``info["engine_restart"]`` marks the step.
+            self._restart_engine(error)
+            self._needs_reset = True
+            return self._observation(), 0.0, False, True, dict(self._info_of(self._last_variables), engine_restart=True)
+        if finished:
+            self._consecutive_restarts = 0
         self._frames[:-1] = self._frames[1:]
         self._frames[-1] = frame
         self._needs_reset = finished
-        return self._observation(), reward, terminated, truncated, self._info()
+        return self._observation(), reward, terminated, truncated, info
 
     def render(self):
         if self._last_screen is None:
@@ -342,6 +391,10 @@ class HybridDoomEnv(gym.Env):
             values = [self.game.get_game_variable(v) for v in self._variables]
         else:
             values = self._last_variables
+        return self._info_of(values)
+
+    @staticmethod
+    def _info_of(values) -> dict[str, float]:
         return dict(zip(INFO_KEYS, map(float, values)))
 
 
