@@ -30,7 +30,7 @@ import numpy as np
 from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
-from dacan_jax.loop import Learner, act_and_store, collect_and_learn, request_acting_device
+from dacan_jax.loop import Learner, act_and_store, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
 
 

@@ -641,14 +641,14 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
     if failure is not None:
         raise RunFailed(f"{failure}; " + (f"checkpoint {step} saved. Resume with: python -m dacan_jax.train resume={run_dir}"
                                           if final_saved else f"not saved; {newest_checkpoint()}"))
-    if not final_saved:
-        raise RunFailed(f"the final checkpoint (step {step}) could not be written; {newest_checkpoint()}")
     if interrupted:
         print(f"stopped by {signals.requested} at step {step}; checkpoint saved in {run_dir / 'checkpoints' / str(step)}. "
-              f"Resume with: {resume}", flush=True)
+              f"Resume with: python -m dacan_jax.train resume={run_dir}", flush=True)
     mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
     print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
           f"episodes {np.mean(recent_returns or [float('nan')]):.2f}, mean kills {mean_kills:.2f}", flush=True)
+    if not final_saved:
+        raise RunFailed(f"the final checkpoint (step {step}) could not be written; {newest_checkpoint()}")
     return faults.exit_code(signals.requested) if interrupted else 0
 
 

@@ -2,15 +2,12 @@
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-import psutil
 import pytest
 
 from dacan_jax.train import checkpoint_steps
@@ -63,7 +60,7 @@ def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
     lines = result.stdout.splitlines()
-    assert lines[0].startswith(f"evaluating dacan on ") and "at step 300, 2 greedy episodes" in lines[0]
+    assert lines[0].startswith("evaluating dacan on ") and "at step 300, 2 greedy episodes" in lines[0]
     assert lines[1].split() == ["mean", "std", "min", "max"]
     assert [line.split()[0] for line in lines[2:5]] == ["return", "kills", "length"]
     summary = json.loads((run_dir / "evaluation" / "step_300.json").read_text())
@@ -134,7 +131,7 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
         time.sleep(0.5)
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err[-2000:]
+    assert proc.returncode == 143, err[-2000:]
     assert "stopped by SIGTERM" in out
     assert "train.overlap: acting on cpu:1 while cpu:0 updates" in out
     stopped_at = max(int(p.name) for p in (run_dir / "checkpoints").iterdir())
@@ -167,11 +164,8 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
             time.sleep(0.2)
         time.sleep(0.7)  # part-way between checkpoints, or inside a write
     finally:
-        engines = psutil.Process(proc.pid).children(recursive=True)
-        proc.send_signal(signal.SIGKILL)
+        proc.send_signal(signal.SIGKILL)  # its engine is ended by the watchdog (tests/test_faults.py)
         proc.wait(timeout=60)
-        for engine in engines:  # a SIGKILLed trainer cannot end its ViZDoom engine process
-            engine.kill()
     last = max(checkpoint_steps(run_dir))
     assert last >= 200
 
@@ -225,9 +219,10 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
                                                ("maddpg", "defend_the_center"), ("nnc", "deadly_corridor"),
                                                ("hybrid_sac", "defend_the_center"), ("hybrid_sac", "deadly_corridor")])
 def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint(tmp_path, agent, experiment):
+    """With ``train.overlap=true``: the learner's acting copy works for every agent's state."""
     run_dir = tmp_path / "run"
     result = run_train(f"agent={agent}", f"experiment={experiment}", "train.total_steps=200", "checkpoint.every_steps=200",
-                       *TINY, f"hydra.run.dir={run_dir}")
+                       "train.overlap=true", *TINY, f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.splitlines()[0].startswith(f"training {agent} on {experiment}")
     assert checkpoint_steps(run_dir) == [200]
