@@ -138,6 +138,43 @@ def test_an_engine_killed_mid_run_is_restarted_and_counted(tmp_path):
     assert int(episodes[-1]["engine_restarts"]) == 1
     assert engine.pid not in [p.pid for p in engines_of(proc.pid)]
 
+    # Evaluation stops as cleanly: Ctrl-C to its process group while it plays.
+    evaluation = subprocess.Popen([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1000"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert evaluation.stdout.readline().startswith("evaluating dacan")
+    assert wait_for(lambda: engines_of(evaluation.pid), timeout=60)
+    engines = engines_of(evaluation.pid)
+    time.sleep(1.0)
+    os.killpg(evaluation.pid, signal.SIGINT)
+    out, err = evaluation.communicate(timeout=60)
+    assert evaluation.returncode == 130, err[-2000:]
+    assert "stopped by SIGINT during the evaluation; nothing written" in out
+    assert "Traceback" not in err
+    assert gone(engines)
+
+
+def test_an_engine_that_keeps_failing_is_an_engine_failure():
+    from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv
+    from dacan_jax.envs.vizdoom_env import MAX_CONSECUTIVE_RESTARTS, EngineFailure
+
+    env = HybridDoomEnv(DoomEnvConfig())
+    try:
+        env.reset(seed=0)
+        for restart in range(1, MAX_CONSECUTIVE_RESTARTS + 1):
+            os.kill(next(iter(env.engine_pids)), signal.SIGKILL)
+            time.sleep(0.2)
+            _, reward, terminated, truncated, info = env.step((0, np.zeros(1)))
+            assert (reward, terminated, truncated, info["engine_restart"]) == (0.0, False, True, True)
+            assert env.engine_restarts == restart
+            env.reset(seed=restart)  # plays on the new engine
+            env.step((0, np.zeros(1)))
+        os.kill(next(iter(env.engine_pids)), signal.SIGKILL)
+        time.sleep(0.2)
+        with pytest.raises(EngineFailure, match=f"failed {MAX_CONSECUTIVE_RESTARTS + 1} times in a row"):
+            env.step((0, np.zeros(1)))
+    finally:
+        env.close()
+
 
 # -- non-finite updates --------------------------------------------------------------------------------
 
