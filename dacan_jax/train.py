@@ -165,14 +165,18 @@ def checkpoint_steps(run_dir: Path) -> list[int]:
     return sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
 
 
+MULTIRUN_FLAGS = ("-m", "--multirun")
+MULTIRUN_DIR = "runs/multirun"  # conf/config.yaml: hydra.sweep.dir; each job's folder is named from its overrides
+
+
 def prepare_argv(argv: list[str]) -> list[str]:
     """Check group choices and ``resume=`` before Hydra or any engine starts; expand ``resume``."""
     for group in ("experiment", "agent"):
         for arg in argv:
             if arg.startswith(group + "="):
-                value = arg.split("=", 1)[1]
-                if value not in group_choices(group):
-                    raise UsageError(f"unknown {group} {value!r}; valid choices: {', '.join(group_choices(group))}")
+                for value in arg.split("=", 1)[1].split(","):  # a multirun sweeps a comma-separated list
+                    if value not in group_choices(group):
+                        raise UsageError(f"unknown {group} {value!r}; valid choices: {', '.join(group_choices(group))}")
     resume = [arg.split("=", 1)[1] for arg in argv if arg.startswith("resume=")]
     if not resume or not resume[-1]:
         return argv
@@ -187,15 +191,52 @@ def prepare_argv(argv: list[str]) -> list[str]:
     return previous + given + [f"resume={run_dir}", f"hydra.run.dir={run_dir}"]
 
 
-def check_composition(argv: list[str]) -> None:
+def sweep_jobs(argv: list[str]) -> list[list[str]]:
+    """The override lists of a multirun's jobs, as Hydra's basic sweeper forms them: the cartesian
+    product of every swept value (``seed=0,1,2``, ``seed=range(3)``), in the order given."""
+    import itertools
+
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(argv)
+    except Exception as error:
+        raise UsageError(f"cannot parse the overrides: {(str(error).splitlines() or [''])[0]}") from None
+    choices = []
+    for override in parsed:
+        if override.is_sweep_override():
+            key = override.get_key_element()
+            choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
+        else:
+            choices.append([override.input_line])
+    return [list(job) for job in itertools.product(*choices)]
+
+
+def check_multirun(argv: list[str]) -> int:
+    """Compose and validate every job of a multirun before the first starts: a bad value in any job
+    is one line naming the job. Returns the number of jobs."""
+    from dacan_jax import config as config_lib
+
+    jobs = sweep_jobs(argv)
+    for job in jobs:
+        cfg = check_composition(job)
+        try:
+            config_lib.validate(cfg)
+        except ValueError as error:
+            swept = [o for o in job if o not in argv]
+            raise UsageError(f"job {' '.join(swept) or ' '.join(job)}: {error}") from None
+    return len(jobs)
+
+
+def check_composition(argv: list[str]):
     """Compose the config once up front so that a wrong type, an unknown key or an unparsable
-    override is one line naming it, not Hydra's multi-line report."""
+    override is one line naming it, not Hydra's multi-line report. Returns the composed config."""
     import hydra
     from omegaconf import OmegaConf
 
     try:
         with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            hydra.compose("config", overrides=argv)
+            return hydra.compose("config", overrides=argv)
     except Exception as error:
         cause = error
         while cause.__cause__ is not None and getattr(cause, "full_key", None) is None:
@@ -392,10 +433,12 @@ class Checkpointer:
         return state, meta
 
 
-def train(cfg, run_dir: Path, signals=None) -> int:
+def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     """Train as ``cfg`` says, into ``run_dir``; the exit code (0, or 130 / 143 when stopped by
     SIGINT / SIGTERM after saving). ``signals``: a :class:`dacan_jax.faults.StopSignals` already
-    installed (the CLI installs one before anything else), else one is installed here."""
+    installed (the CLI installs one before anything else), else one is installed here. ``resume``:
+    continue from the newest checkpoint in ``run_dir`` (as ``cfg.resume`` does; a multirun job
+    whose directory holds one)."""
     import dataclasses
 
     from dacan_jax import faults
@@ -414,7 +457,7 @@ def train(cfg, run_dir: Path, signals=None) -> int:
         from dacan_jax.loop import request_acting_device
 
         request_acting_device()
-    resuming = cfg.resume is not None
+    resuming = cfg.resume is not None or resume
     checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
     if resuming:
         print(f"resuming {run_dir} from checkpoint step {checkpointer.manager.latest_step()}, writing on into it", flush=True)
@@ -450,7 +493,7 @@ def train(cfg, run_dir: Path, signals=None) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
-        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals)
+        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming)
     finally:
         if envs is not None:
             envs.close()
@@ -459,7 +502,7 @@ def train(cfg, run_dir: Path, signals=None) -> int:
             signals.restore()
 
 
-def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals) -> int:
+def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming: bool = False) -> int:
     """Step ``len(envs)`` engines with one batched ``act`` per step until ``train.total_steps``
     agent steps (transitions, summed over engines); update every ``train_freq`` of them.
 
@@ -476,7 +519,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("{task.fields[info]}"), TimeRemainingColumn())
     step, episodes = int(meta["env_step"]), int(meta["episodes"])
-    log = MetricsLog(run_dir, resume_step=step if cfg.resume is not None else None)
+    log = MetricsLog(run_dir, resume_step=step if resuming else None)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
@@ -536,7 +579,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
         """Engines replaced in this run, resumed parts included."""
         return sum(getattr(env, "engine_restarts", 0) for env in envs.envs) - restarts_before + int(meta.get("engine_restarts", 0))
     # A run resumed without its buffer (checkpoint.save_buffer=false) fills it again before updating.
-    if cfg.resume is not None and len(buffer) == 0 and step > 0:
+    if resuming and len(buffer) == 0 and step > 0:
         learning_starts_at = step + int(cfg.train.learning_starts)
         print(f"the checkpoint holds no replay buffer: collecting {int(cfg.train.learning_starts)} transitions "
               f"before the first update", flush=True)
@@ -666,34 +709,55 @@ def main(signals=None) -> int:
         from dacan_jax import config as config_lib
 
         try:
-            argv = prepare_argv(sys.argv[1:])
+            given = sys.argv[1:]
+            multirun = any(flag in given for flag in MULTIRUN_FLAGS)
+            if multirun and any(a.startswith("resume=") for a in given):
+                raise UsageError("resume= does not go with -m: rerunning the multirun command resumes its unfinished runs")
+            argv = prepare_argv([a for a in given if a not in MULTIRUN_FLAGS])
             config_lib.register()
-            check_composition(argv)
+            if multirun:
+                jobs = check_multirun(argv)
+                print(f"multirun: {jobs} jobs, one after another, under {MULTIRUN_DIR}/", flush=True)
+            else:
+                check_composition(argv)
         except UsageError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
+        codes = []
 
         @hydra.main(version_base="1.3", config_path="conf", config_name="config")
         def _entry(cfg) -> None:
+            if signals.requested is not None:
+                return  # a multirun stopped by a signal starts no further job
+            run_dir = Path(HydraConfig.get().runtime.output_dir)
+            resume = False
+            if multirun:  # rerunning the grid: finished runs are skipped, unfinished ones resumed
+                done = checkpoint_steps(run_dir)
+                if done and done[-1] >= cfg.train.total_steps:
+                    print(f"skipping {run_dir}: finished (checkpoint {done[-1]} of train.total_steps={cfg.train.total_steps})",
+                          flush=True)
+                    codes.append(0)
+                    return
+                resume = bool(done)
             try:
-                code["rc"] = train(cfg, Path(HydraConfig.get().runtime.output_dir), signals)
+                codes.append(train(cfg, run_dir, signals, resume=resume))
             except (UsageError, ValueError) as error:
                 print(f"error: {error}", file=sys.stderr)
-                code["rc"] = 2
+                codes.append(2)
             except RunFailed as error:
                 print(f"error: {error}", file=sys.stderr)
-                code["rc"] = 1
+                codes.append(1)
             except faults.Stopped as stop:
                 code["stopped"] = stop
 
-        sys.argv = [sys.argv[0]] + argv
+        sys.argv = [sys.argv[0]] + (["--multirun"] if multirun else []) + argv
         try:
             _entry()
         except SystemExit as exit_:
-            code["rc"] = int(exit_.code or 0) or code["rc"]
+            codes.append(int(exit_.code or 0))
         if "stopped" in code:
             raise code["stopped"]
-        return code["rc"]
+        return next((c for c in codes if c), 0)
     except faults.Stopped as stop:
         print(f"stopped by {stop.signal_name} before training began; nothing new to save", flush=True)
         return faults.exit_code(stop.signal_name)
