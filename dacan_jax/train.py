@@ -35,7 +35,9 @@ import numpy as np
 import orbax.checkpoint as ocp
 import yaml
 
+from dacan_jax import seeding
 from dacan_jax.replay import Batch
+from dacan_jax.seeding import SeedStreams
 
 CONF_DIR = Path(__file__).parent / "conf"
 CSV_FIELDS = (
@@ -68,7 +70,7 @@ class Diagnostics:
     def __init__(self, agent, buffers, gamma: float, seed: int):
         self.agent, self.buffers, self.gamma = agent, buffers, gamma
         self.episodes = collections.deque(maxlen=OVERESTIMATION_EPISODES)  # (buffer, first, last) absolute
-        self.rng = np.random.default_rng([seed, 0x0D1A6])
+        self.rng = np.random.default_rng(seed)
         self.abs_sum, self.saturated, self.count = 0.0, 0, 0
 
     def on_action(self, continuous: np.ndarray) -> None:
@@ -156,6 +158,16 @@ def all_finite(tree) -> jax.Array:
 
 def group_choices(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def saved_seeding(checkpointer) -> int:
+    """The seeding version of the newest checkpoint's run (1 for one saved before versions existed)."""
+    step = checkpointer.manager.latest_step()
+    try:
+        meta = checkpointer.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception:  # unreadable: the restore proper reports it
+        return 1
+    return int(meta.get("seeding", 1))
 
 
 def checkpoint_steps(run_dir: Path) -> list[int]:
@@ -464,7 +476,9 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     else:
         print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
 
-    env_config = config_lib.to_env_config(cfg.env, cfg.seed)
+    # A resumed run keeps the seeding its checkpoint was made with (dacan_jax.seeding).
+    streams = SeedStreams(cfg.seed, saved_seeding(checkpointer) if resuming else seeding.VERSION)
+    env_config = config_lib.to_env_config(cfg.env, streams.engine_seed(0))
     agent_config = config_lib.to_agent_config(cfg.agent)
     agent = make(cfg.agent.name, doom_spec(env_config), agent_config)  # before the engine
     num_envs = cfg.env.num_envs
@@ -473,19 +487,19 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     n_step = {"n_step": getattr(agent_config, "n_step", 1), "gamma": getattr(agent_config, "gamma", 0.99)}
     if num_envs == 1:
         buffer = ReplayBuffer(cfg.buffer.capacity, frame_shape, env_config.frame_stack, agent.action_spec.num_continuous,
-                              seed=cfg.seed, **n_step)
+                              seed=streams.replay_seed(), **n_step)
     else:
         buffer = ReplayPool(num_envs, cfg.buffer.capacity, frame_shape, env_config.frame_stack,
-                            agent.action_spec.num_continuous, seed=cfg.seed, **n_step)
+                            agent.action_spec.num_continuous, seed=streams.replay_seed(), **n_step)
     own_signals = signals is None
     signals = faults.StopSignals() if own_signals else signals
     faults.EngineWatchdog.start()  # ends the engines even if this process is SIGKILLed
     envs = None
     try:
-        envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=cfg.seed + 1000 * i)), num_envs)
+        envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=streams.engine_seed(i))), num_envs)
         # Compiled as one program: the same bits as op-by-op init (tested), 3.5 s less startup
         # (an 8-step run 9.1-9.9 s against 12.2-13.9, three runs each, alternating).
-        state = jax.jit(agent.init)(jax.random.key(cfg.seed))
+        state = jax.jit(agent.init)(streams.init_key())
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:
             try:
@@ -493,7 +507,7 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
-        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming)
+        return run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming, streams)
     finally:
         if envs is not None:
             envs.close()
@@ -502,7 +516,8 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
             signals.restore()
 
 
-def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming: bool = False) -> int:
+def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming: bool = False,
+             streams: SeedStreams | None = None) -> int:
     """Step ``len(envs)`` engines with one batched ``act`` per step until ``train.total_steps``
     agent steps (transitions, summed over engines); update every ``train_freq`` of them.
 
@@ -527,24 +542,26 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
     if learner.acting_device is not None:
         print(f"train.overlap: acting on {learner.acting_device} while {learner.update_device} updates", flush=True)
     updates = int(state.step)
-    noise_key = learner.place(jax.random.key(cfg.seed + 2))  # fold_in runs where act runs
+    streams = streams if streams is not None else SeedStreams(cfg.seed)
+    act_key = streams.act_key()
+    noise_key = learner.place(streams.noise_key())  # fold_in runs where act runs
     n = len(envs)
     # The loop's settings as plain ints: an OmegaConf attribute read costs 20 us, and the reads in the
     # loop were 8% of a py-spy profile of training; steps/s did not move measurably (README, Speed and memory).
-    total_steps, base_seed = int(cfg.train.total_steps), int(cfg.seed)
+    total_steps = int(cfg.train.total_steps)
     train_freq, batch_size = int(cfg.train.train_freq), int(cfg.train.batch_size)
     log_every_updates, checkpoint_every = int(cfg.train.log_every_updates), int(cfg.checkpoint.every_steps)
     reward_scale = float(cfg.env.reward_scale)
     newest_frame = buffer.newest_frame
     diagnostics = Diagnostics(agent, [buffer] if n == 1 else buffer.buffers,
-                              float(getattr(agent.config, "gamma", 0.99)), base_seed)
+                              float(getattr(agent.config, "gamma", 0.99)), streams.diagnostics_seed())
 
     @jit
     def act(state, obs, noise_state, step):
         """One act for all engines: the agent's act vmapped over observations, noise states and keys.
         The keys derive from the step counter (so a resumed run draws the same streams), in here
         because PRNG ops run eagerly outside jit cost about a millisecond each on the host."""
-        keys = jax.random.split(jax.random.fold_in(jax.random.key(cfg.seed + 1), step), n)
+        keys = jax.random.split(jax.random.fold_in(act_key, step), n)
         return jax.vmap(agent.pure_act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
 
     def wall() -> float:
@@ -558,7 +575,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
             return True  # this step is on disk already (the last periodic save, or the restored one)
         watch.check()  # a run of non-finite updates stops here, before its state is saved
         with signals.deferred():  # a signal during the write waits for it
-            counters = {"env_step": at_step, "episodes": episodes, "wall_time": wall(),
+            counters = {"env_step": at_step, "episodes": episodes, "wall_time": wall(), "seeding": streams.version,
                         "engine_restarts": engine_restarts(), "skipped_updates": watch.skipped + int(meta.get("skipped_updates", 0))}
             if not checkpointer.try_save(at_step, learner.state, buffer, counters):
                 return False
@@ -592,7 +609,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
     # Engine i starts episode number ``episodes + i``; every new episode takes the next free number.
     obs, noise = [], []
     for i, env in enumerate(envs.envs):
-        obs.append(env.reset(seed=base_seed + episodes + i)[0])
+        obs.append(env.reset(seed=streams.episode_seed(episodes + i))[0])
         noise.append(new_noise(episodes + i))
     next_episode_seed = episodes + n
     noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
@@ -640,7 +657,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
                         recent_returns.append(episode_return[i])
                         recent_kills.append(info["kills"])
                         try:
-                            obs[i] = envs.envs[i].reset(seed=base_seed + next_episode_seed)[0]
+                            obs[i] = envs.envs[i].reset(seed=streams.episode_seed(next_episode_seed))[0]
                         except EngineFailure as error:
                             failure, save_on_failure = f"{error}; stopped at step {step}", True
                             break

@@ -2,6 +2,7 @@
 validated before the first starts, and a rerun of the same command that skips finished runs and
 resumes unfinished ones."""
 
+import json
 import shutil
 import subprocess
 import sys
@@ -27,6 +28,8 @@ def test_a_grid_runs_every_job_and_a_rerun_skips_finished_and_resumes_unfinished
              "train.log_every_updates=10")
     assert [p.name for p in runs] == [names.format(0), names.format(1)]  # the budget is not in the name
     assert [checkpoint_steps(p) for p in runs] == [[100, 150], [100, 150]]
+    meta = json.loads((runs[0] / "checkpoints" / "150" / "meta" / "metadata").read_text())
+    assert meta["seeding"] == 2  # new runs draw every stream from SeedSequence(seed) (dacan_jax.seeding)
 
     shutil.rmtree(runs[1] / "checkpoints" / "150")  # as if the grid had been stopped during seed 1
     result = multirun("seed=0,1", *TINY, f"hydra.sweep.dir={sweep}")
