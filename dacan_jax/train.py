@@ -229,13 +229,14 @@ def check_multirun(argv: list[str]) -> int:
     is one line naming the job. Returns the number of jobs."""
     from dacan_jax import config as config_lib
 
-    jobs = sweep_jobs(argv)
+    ours = [a for a in argv if not a.lstrip("+~").startswith("hydra")]  # the launcher's settings are Hydra's to check
+    jobs = sweep_jobs(ours)
     for job in jobs:
         cfg = check_composition(job)
         try:
             config_lib.validate(cfg)
         except ValueError as error:
-            swept = [o for o in job if o not in argv]
+            swept = [o for o in job if o not in ours]
             raise UsageError(f"job {' '.join(swept) or ' '.join(job)}: {error}") from None
     return len(jobs)
 
@@ -734,7 +735,11 @@ def main(signals=None) -> int:
             config_lib.register()
             if multirun:
                 jobs = check_multirun(argv)
-                print(f"multirun: {jobs} jobs, one after another, under {MULTIRUN_DIR}/", flush=True)
+                on_ray = any(a.startswith("hydra/launcher=ray") for a in argv)
+                if on_ray and not any("hydra.launcher.ray.remote.max_calls" in a for a in argv):
+                    argv = argv + ["+hydra.launcher.ray.remote.max_calls=1"]  # a fresh worker process per job: JAX starts fresh
+                how = "in parallel on Ray" if on_ray else "one after another"
+                print(f"multirun: {jobs} jobs, {how}, under {MULTIRUN_DIR}/", flush=True)
             else:
                 check_composition(argv)
         except UsageError as error:

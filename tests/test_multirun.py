@@ -7,6 +7,8 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from dacan_jax.train import checkpoint_steps
 
 TINY = ["train.total_steps=150", "checkpoint.every_steps=100", "train.learning_starts=64", "buffer.capacity=1500",
@@ -50,3 +52,15 @@ def test_a_bad_value_in_any_job_is_one_line_before_any_job_starts(tmp_path):
     assert result.stderr.startswith("error: unknown agent 'sac'; valid choices: dacan,")
     result = multirun("resume=runs/x", timeout=120)
     assert result.returncode == 2 and "resume= does not go with -m" in result.stderr
+
+
+def test_a_grid_on_a_local_ray_cluster(tmp_path):
+    """``pip install -e ".[ray]"``: the jobs run at once, each in a fresh Ray worker process."""
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    sweep = tmp_path / "multirun"
+    result = multirun("hydra/launcher=ray", "+hydra.launcher.ray.remote.num_cpus=1", "seed=0,1", *TINY,
+                      f"hydra.sweep.dir={sweep}", timeout=900)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0] == "multirun: 2 jobs, in parallel on Ray, under runs/multirun/"
+    runs = sorted(p for p in sweep.iterdir() if p.is_dir())
+    assert len(runs) == 2 and all(checkpoint_steps(p) == [100, 150] for p in runs)
