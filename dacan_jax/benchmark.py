@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import io
 import json
 import time
@@ -45,6 +46,21 @@ class Case(NamedTuple):
     xla_defaults: bool = False  # compiled with XLA's default options instead of agents.base.jit's
     batch_size: int = 32
     quick: bool = True  # measured by --quick too (the slowest reference rows are left to the full run)
+    guard: bool = True  # False: the same update without the non-finite guard (agents.base.update_is_finite)
+
+
+@contextlib.contextmanager
+def without_guard(agent: str):
+    """Within: ``agent``'s module builds and traces its update without the non-finite guard (its
+    ``update_is_finite`` gives None, which :meth:`Adam.step` and :func:`polyak` read as "apply
+    unconditionally"): the update as it was before the guard, the reference for its cost."""
+    module = importlib.import_module(f"dacan_jax.agents.{agent}")
+    original = module.update_is_finite
+    module.update_is_finite = lambda *args: None
+    try:
+        yield
+    finally:
+        module.update_is_finite = original
 
 
 AGENTS = (
@@ -61,6 +77,9 @@ AGENTS = (
     # The references for agents.base.XLA_CPU_OPTIONS: the same updates under XLA's defaults.
     Case("dacan", "shared torso, XLA defaults", DacanConfig.paper_critic(), xla_defaults=True),
     Case("ddqn", "XLA defaults", DdqnConfig(), xla_defaults=True),
+    # The references for the non-finite guard: the same updates applied unconditionally.
+    Case("dacan", "trunk 50, twin Q, no guard", DacanConfig(), guard=False),
+    Case("ddqn", "no guard", DdqnConfig(), guard=False),
     # The paper's batch is 32; four times the FLOPs move about the same parameter bytes.
     Case("dacan", "shared torso, batch 128", DacanConfig.paper_critic(), batch_size=128, quick=False),
 )
@@ -87,13 +106,14 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
     1568 x 1568) and the memory bandwidth of a large elementwise op. Returns (rows, ceilings)."""
     prepared = []
     for case in agents:
-        agent = make(case.agent, BENCH_SPEC, case.config)
-        state = agent.init(jax.random.key(0))
-        batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, case.batch_size))
-        update = jax.jit(agent.pure_update_step, donate_argnums=0) if case.xla_defaults else agent.update_step
-        start = time.perf_counter()
-        compiled = update.lower(state, batch).compile()  # the jitted, donating update, compiled once
-        compile_s = time.perf_counter() - start
+        with contextlib.nullcontext() if case.guard else without_guard(case.agent):  # traced inside
+            agent = make(case.agent, BENCH_SPEC, case.config)
+            state = agent.init(jax.random.key(0))
+            batch = jax.device_put(random_batch(BENCH_SPEC.obs_shape, *agent.action_spec, case.batch_size))
+            update = jax.jit(agent.pure_update_step, donate_argnums=0) if case.xla_defaults else agent.update_step
+            start = time.perf_counter()
+            compiled = update.lower(state, batch).compile()  # the jitted, donating update, compiled once
+            compile_s = time.perf_counter() - start
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         state, _ = compiled(state, batch)
@@ -383,6 +403,9 @@ def main(argv: list[str] | None = None) -> int:
           f"agents.base.XLA_CPU_OPTIONS / XLA defaults: dacan "
           f"{dacan['ms_per_update'] / rows['dacan', 'shared torso, XLA defaults']['ms_per_update']:.2f}x, ddqn "
           f"{ddqn['ms_per_update'] / rows['ddqn', 'XLA defaults']['ms_per_update']:.2f}x")
+    guarded, unguarded = rows["dacan", "trunk 50, twin Q"], rows["dacan", "trunk 50, twin Q, no guard"]
+    print(f"non-finite guard / none: dacan (trunk 50, twin Q) {guarded['ms_per_update'] / unguarded['ms_per_update']:.2f}x, "
+          f"ddqn {ddqn['ms_per_update'] / rows['ddqn', 'no guard']['ms_per_update']:.2f}x")
     env = results["env"]
     print(f"env {env['scenario']}: {env['env_steps_per_s']:.0f} steps/s, bare make_action loop "
           f"{env['bare_steps_per_s']:.0f} steps/s, overhead ratio {env['overhead_ratio']:.2f}")

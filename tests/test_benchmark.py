@@ -26,7 +26,9 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
     for row in data["update_step"]:
         assert set(row) >= {"ms_per_update", "gflop_per_update", "achieved_gflops", "fraction_of_peak",
                             "gbytes_per_update", "achieved_gbytes_per_s", "compile_s"}
-    assert {r["variant"] for r in data["update_step"]} >= {"shared torso", "shared torso, XLA defaults", "XLA defaults"}
+    assert {r["variant"] for r in data["update_step"]} >= {"shared torso", "shared torso, XLA defaults", "XLA defaults",
+                                                          "trunk 50, twin Q, no guard", "no guard"}
+    assert "non-finite guard / none: dacan (trunk 50, twin Q)" in result.stdout
     assert set(data["training"]) >= {"act_env_store_ms", "sample_update_ms", "sum_of_parts_steps_per_s",
                                      "trainer_steps_per_s", "trainer_overlap_steps_per_s", "trainer_vs_parts"}
     assert set(data["num_envs"]) == {"2"}

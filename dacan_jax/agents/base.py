@@ -126,21 +126,27 @@ class Adam:
         if clipped:  # g <- g * min(1, max_norm / ||g||)
             norm = optax.tree.norm(grads)
             scale = jnp.where(norm < self.max_grad_norm, 1.0, self.max_grad_norm / norm)
-        count = optax.safe_increment(moments.count)
-        if apply is not None:
-            count = jnp.where(apply, count, moments.count)
+        count = optax.safe_increment(moments.count)  # >= 1 in the corrections even for a skipped update
         correction1 = 1 - self.b1 ** count.astype(jnp.float32)
         correction2 = 1 - self.b2 ** count.astype(jnp.float32)
+        if apply is not None:
+            count = jnp.where(apply, count, moments.count)
+
+        # A skipped update as arithmetic, not as a select between the old and new arrays: with
+        # ``keep`` = 0 every new value equals the old one exactly (the gradient zeroed first, so no NaN
+        # reaches the moments), and the loop still updates the donated arrays in place.
+        keep = 1.0 if apply is None else apply.astype(jnp.float32)
 
         def one_array(g, m, v, p):
             g = g * scale
-            m_new = self.b1 * m + (1 - self.b1) * g
-            v_new = self.b2 * v + (1 - self.b2) * jnp.square(g)
-            p_new = p - self.learning_rate * (m_new / correction1) / (jnp.sqrt(v_new / correction2) + self.eps)
             if apply is None:
-                return m_new, v_new, p_new
-            # Selected in the same elementwise loop as the update itself.
-            return jnp.where(apply, m_new, m), jnp.where(apply, v_new, v), jnp.where(apply, p_new, p)
+                m = self.b1 * m + (1 - self.b1) * g
+                v = self.b2 * v + (1 - self.b2) * jnp.square(g)
+                return m, v, p - self.learning_rate * (m / correction1) / (jnp.sqrt(v / correction2) + self.eps)
+            g = jnp.where(apply, g, 0.0)
+            m = m + keep * (1 - self.b1) * (g - m)
+            v = v + keep * (1 - self.b2) * (jnp.square(g) - v)
+            return m, v, p - keep * self.learning_rate * (m / correction1) / (jnp.sqrt(v / correction2) + self.eps)
 
         out = jax.tree.map(one_array, grads, moments.mu, moments.nu, params)
         mu, nu, params = jax.tree.transpose(jax.tree.structure(grads), jax.tree.structure((0, 0, 0)), out)
