@@ -454,9 +454,8 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     whose directory holds one)."""
     import dataclasses
 
-    from dacan_jax import faults
-
     from dacan_jax import config as config_lib
+    from dacan_jax import faults
     from dacan_jax.agents import make
     from dacan_jax.envs import HybridDoomEnv, doom_spec
     from dacan_jax.envs.vector import ThreadedEnvs
@@ -577,7 +576,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
         watch.check()  # a run of non-finite updates stops here, before its state is saved
         with signals.deferred():  # a signal during the write waits for it
             counters = {"env_step": at_step, "episodes": episodes, "wall_time": wall(), "seeding": streams.version,
-                        "engine_restarts": engine_restarts(), "skipped_updates": watch.skipped + int(meta.get("skipped_updates", 0))}
+                        "engine_restarts": engine_restarts(), "skipped_updates": skipped_updates()}
             if not checkpointer.try_save(at_step, learner.state, buffer, counters):
                 return False
         saved["step"] = at_step
@@ -591,11 +590,17 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
         if latest is None:
             return f"{run_dir / 'checkpoints'} holds no checkpoint yet"
         return f"the newest checkpoint is {run_dir / 'checkpoints' / str(latest)} (resume=RUN_DIR resumes from it)"
+
     restarts_before = sum(getattr(env, "engine_restarts", 0) for env in envs.envs)
 
     def engine_restarts() -> int:
         """Engines replaced in this run, resumed parts included."""
         return sum(getattr(env, "engine_restarts", 0) for env in envs.envs) - restarts_before + int(meta.get("engine_restarts", 0))
+
+    def skipped_updates() -> int:
+        """Updates not applied as non-finite in this run, resumed parts included."""
+        return watch.skipped + int(meta.get("skipped_updates", 0))
+
     # A run resumed without its buffer (checkpoint.save_buffer=false) fills it again before updating.
     if resuming and len(buffer) == 0 and step > 0:
         learning_starts_at = step + int(cfg.train.learning_starts)
@@ -676,7 +681,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
                             values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
                             values.update(diagnostics.row(learner.state))
                             watch.check()
-                            values["skipped_updates"] = watch.skipped + int(meta.get("skipped_updates", 0))
+                            values["skipped_updates"] = skipped_updates()
                             log.write(kind="train", step=step, wall_time=wall(), updates=updates,
                                       steps_per_s=rate, **values)
                             line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
@@ -702,7 +707,7 @@ def run_loop(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signa
     if failure is not None:
         raise RunFailed(f"{failure}; " + (f"checkpoint {step} saved. Resume with: python -m dacan_jax.train resume={run_dir}"
                                           if final_saved else f"not saved; {newest_checkpoint()}"))
-    if interrupted:
+    if interrupted and final_saved:
         print(f"stopped by {signals.requested} at step {step}; checkpoint saved in {run_dir / 'checkpoints' / str(step)}. "
               f"Resume with: python -m dacan_jax.train resume={run_dir}", flush=True)
     mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
