@@ -61,8 +61,8 @@ class StopSignals:
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:
-        """Within: signals are recorded, not raised (training, writing a checkpoint). On leaving, a
-        request that arrived raises :class:`Stopped` where raising is the mode again."""
+        """Within: signals are recorded, not raised (training, writing a checkpoint); the caller reads
+        :attr:`requested`. Leaving restores the mode without raising for a request that arrived."""
         previous, self.immediate = self.immediate, False
         try:
             yield
