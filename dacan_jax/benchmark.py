@@ -28,12 +28,19 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import (
+    DacanConfig,
+    DdpgConfig,
+    DdqnConfig,
+    HybridSacConfig,
+    MaddpgConfig,
+    NncConfig,
+    make,
+)
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
 from dacan_jax.loop import Learner, act_and_store, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
-
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
 BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))

@@ -20,11 +20,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from dacan_jax.errors import UsageError
+
 DEFAULTS = {"run": None, "episodes": "10", "checkpoint": None, "video": "false", "video_format": "mp4", "seed": "10000"}
-
-
-class UsageError(Exception):
-    """Reported in one line, exit code 2."""
 
 
 class LoadedRun(NamedTuple):
@@ -80,8 +78,8 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
 
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
+    from dacan_jax.checkpointing import Checkpointer, checkpoint_steps
     from dacan_jax.envs import doom_spec
-    from dacan_jax.train import Checkpointer, checkpoint_steps
 
     run_dir = Path(run_dir).resolve()
     steps = checkpoint_steps(run_dir)
@@ -112,22 +110,28 @@ def summarise(results: list[dict]) -> dict:
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
-    """mp4 through OpenCV's writer, gif through Pillow (a matplotlib dependency)."""
+    """mp4 as H.264 in yuv420p, which browsers and GitHub play (through the ffmpeg that the
+    imageio-ffmpeg wheel ships); gif through Pillow (a matplotlib dependency)."""
     if path.suffix == ".gif":
         from PIL import Image
 
         images = [Image.fromarray(f) for f in frames]
         images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
         return
-    import cv2
+    import imageio_ffmpeg
 
     height, width = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
-    if not writer.isOpened():
-        raise RuntimeError(f"OpenCV cannot write {path}; try video_format=gif")
-    for frame in frames:
-        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    writer.release()
+    # yuv420p halves the chroma resolution, so H.264 wants even sides: pad the odd one by a row/column.
+    pad = ((0, height % 2), (0, width % 2), (0, 0))
+    writer = imageio_ffmpeg.write_frames(str(path), (width + width % 2, height + height % 2), fps=fps, codec="libx264",
+                                         pix_fmt_in="rgb24", pix_fmt_out="yuv420p", macro_block_size=1,
+                                         output_params=["-movflags", "+faststart"])
+    writer.send(None)  # start the encoder
+    try:
+        for frame in frames:
+            writer.send(np.ascontiguousarray(np.pad(frame, pad, mode="edge")))
+    finally:
+        writer.close()
 
 
 def evaluate(args: dict) -> int:
@@ -146,7 +150,8 @@ def evaluate(args: dict) -> int:
                                           record_first=args["video"])
     finally:
         env.close()
-    summary = {"run": str(run_dir), "checkpoint_step": run.step, "seed": args["seed"], **summarise(results),
+    # Paths relative to the run directory, so that the file means the same on any machine.
+    summary = {"run": run_dir.name, "checkpoint_step": run.step, "seed": args["seed"], **summarise(results),
                "per_episode": results}
     out_dir = run_dir / "evaluation"
     out_dir.mkdir(exist_ok=True)
@@ -154,7 +159,7 @@ def evaluate(args: dict) -> int:
         video = out_dir / f"step_{run.step}.{args['video_format']}"
         fps = 35 / env_config.frame_skip  # ViZDoom runs at 35 tics a second; one frame per agent step
         write_video(frames, video, fps)
-        summary["video"] = str(video)
+        summary["video"] = str(video.relative_to(run_dir))
         summary["video_frames"] = len(frames)
     (out_dir / f"step_{run.step}.json").write_text(json.dumps(summary, indent=2))
     print(f"{'':8}{'mean':>9}{'std':>9}{'min':>9}{'max':>9}")
@@ -162,7 +167,7 @@ def evaluate(args: dict) -> int:
         if key in summary:
             s = summary[key]
             print(f"{key:8}{s['mean']:9.2f}{s['std']:9.2f}{s['min']:9.2f}{s['max']:9.2f}")
-    print(f"wrote {out_dir / f'step_{run.step}.json'}" + (f" and {summary['video']} ({len(frames)} frames)" if args["video"] else ""))
+    print(f"wrote {out_dir / f'step_{run.step}.json'}" + (f" and {video} ({len(frames)} frames)" if args["video"] else ""))
     return 0
 
 

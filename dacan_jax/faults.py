@@ -27,6 +27,11 @@ import numpy as np
 TERMINAL_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+class EngineFailure(RuntimeError):
+    """An engine kept failing: restarted ``envs.vizdoom_env.MAX_CONSECUTIVE_RESTARTS`` times without a
+    finished episode between them."""
+
+
 class Stopped(Exception):
     """A stop signal arrived while there was nothing to save (start-up, evaluation)."""
 

@@ -1,53 +1,116 @@
-"""The host loop: step a hybrid-action environment with the jitted ``act``, fill the NumPy replay
-buffer, and run the jitted ``update_step`` every ``train_freq`` steps after ``learning_starts``.
+"""The host loop that every trainer in the project runs: the command line (``dacan_jax.train``), the
+probe learning tests, the notebook and the benchmark's trainer row.
 
-The device is asked for the action each step and for nothing else; metrics stay on the device
-and are returned as a list of device dicts for the caller to fetch when it wants them.
+:func:`run_loop` steps N environments with one batched, jitted ``act`` a step (the one value the
+host fetches from the device each step), adds each transition to the NumPy replay buffer, and runs
+the jitted ``update_step`` every ``train_freq`` agent steps once ``learning_starts`` transitions are
+in. Every random stream comes from a :class:`~dacan_jax.seeding.SeedStreams`. What differs between
+the loop's users (a run log, checkpoints, a progress bar, stop signals) comes in as
+:class:`Callbacks`; :func:`collect_and_learn` is the loop over one environment with no callbacks
+but an episode list, for tests and notebooks.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
+import time
 import warnings
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Sequence
 
 import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dacan_jax.agents.base import Agent
-from dacan_jax.replay import ReplayBuffer
+from dacan_jax.agents.base import Agent, jit
+from dacan_jax.faults import EngineFailure
+from dacan_jax.seeding import SeedStreams
 
 
-class StepResult(NamedTuple):
-    next_obs: np.ndarray
-    reward: float
-    terminated: bool
-    truncated: bool
-    info: dict
-    noise_state: Any
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """When the loop acts, updates, logs and checkpoints, in agent steps (transitions, summed over
+    the environments) and updates."""
+
+    total_steps: int
+    learning_starts: int
+    train_freq: int
+    batch_size: int
+    log_every_updates: int = 100
+    checkpoint_every: int = 0  # 0: never (Callbacks.on_checkpoint is not called)
+    reward_scale: float = 1.0  # rewards are stored scaled; returns are reported raw
 
 
-def act_and_store(agent: Agent, state: Any, env: gym.Env, buffer: ReplayBuffer, obs, noise_state, key) -> StepResult:
-    """One exploring agent step: the jitted ``act`` (the only device fetch), ``env.step``, ``buffer.add``."""
-    action, noise_state = agent.act(state, obs, noise_state, key, True)
-    discrete, continuous = int(action.discrete), np.asarray(action.continuous)
-    next_obs, reward, terminated, truncated, info = env.step(agent.to_env_action(discrete, continuous))
-    buffer.add(buffer.newest_frame(obs), discrete, continuous, reward, terminated, truncated, buffer.newest_frame(next_obs))
-    return StepResult(next_obs, reward, terminated, truncated, info, noise_state)
+@dataclasses.dataclass
+class Position:
+    """Where a run stands: a fresh run starts at zero, a resumed one at its checkpoint's counters."""
+
+    step: int = 0  # agent steps taken
+    episodes: int = 0  # episodes finished
+    updates: int = 0  # update_step calls
 
 
-@jax.jit
-def split_key(key: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``key, subkey = jax.random.split(key)`` as one compiled call, the same keys: 12 us a step, where
-    the eager split and its unpacking take 65."""
-    key, subkey = jax.random.split(key)
-    return key, subkey
+class EpisodeEnd(NamedTuple):
+    step: int  # agent steps when it ended
+    episode: int  # its number, from 1
+    env_index: int
+    episode_return: float  # raw, unscaled
+    length: int
+    info: dict  # the environment's last info (kills, health, ammo on ViZDoom)
 
 
-def update_due(step: int, learning_starts: int, train_freq: int, buffer: ReplayBuffer) -> bool:
+@dataclasses.dataclass
+class Callbacks:
+    """What the loop's user does beside the loop; every one is optional.
+
+    ``on_action(continuous)``: the continuous actions the environments executed this step.
+    ``on_episode(EpisodeEnd)``: an episode ended (before its environment is reset).
+    ``on_update(updates, metrics)``: after every update, its metrics still on the device.
+    ``on_log(step, updates, metrics, steps_per_s)``: every ``log_every_updates`` updates.
+    ``on_checkpoint(step)``: every ``checkpoint_every`` agent steps.
+    ``on_step(step)``: after each batched step. ``should_stop()``: checked after each batched step.
+    """
+
+    on_action: Callable[[np.ndarray], None] | None = None
+    on_episode: Callable[[EpisodeEnd], None] | None = None
+    on_update: Callable[[int, dict], None] | None = None
+    on_log: Callable[[int, int, dict, float], None] | None = None
+    on_checkpoint: Callable[[int], None] | None = None
+    on_step: Callable[[int], None] | None = None
+    should_stop: Callable[[], bool] | None = None
+
+
+@dataclasses.dataclass
+class LoopResult:
+    state: Any  # the newest training state
+    position: Position
+    episode_returns: list[float]  # of the episodes finished in this call, raw
+    episode_lengths: list[int]
+    stopped: bool = False  # should_stop() said so
+    failure: str | None = None  # why the loop could not go on (an engine that keeps failing, diverged actions)
+    state_is_sound: bool = True  # False when the failure leaves a state not worth saving
+
+    @property
+    def steps(self) -> int:
+        return self.position.step
+
+
+class SingleEnv:
+    """One gymnasium environment in the shape :func:`run_loop` steps (``envs``, ``step``, ``len``)."""
+
+    def __init__(self, env: gym.Env):
+        self.envs = [env]
+
+    def __len__(self) -> int:
+        return 1
+
+    def step(self, actions: Sequence) -> list[tuple]:
+        return [self.envs[0].step(actions[0])]
+
+
+def update_due(step: int, learning_starts: int, train_freq: int, buffer) -> bool:
     """After ``step`` agent steps: update every ``train_freq`` steps once ``learning_starts`` is reached."""
     return step >= learning_starts and step % train_freq == 0 and buffer.can_sample()
 
@@ -143,62 +206,135 @@ class Learner:
         return metrics
 
 
-@dataclasses.dataclass
-class LoopResult:
-    state: Any
-    episode_returns: list[float]
-    episode_lengths: list[int]
-    metrics: list[dict]  # device values from the last update of each logging interval
-    steps: int
+def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams, schedule: Schedule,
+             callbacks: Callbacks | None = None, start: Position | None = None) -> LoopResult:
+    """Act, store and learn until ``schedule.total_steps`` agent steps; returns the new state.
+
+    ``envs``: N environments with ``.envs``, ``len()`` and ``step(actions) -> [(obs, r, term, trunc,
+    info)]`` (:class:`~dacan_jax.envs.vector.ThreadedEnvs`, or :class:`SingleEnv`); with several,
+    ``buffer`` is a :class:`~dacan_jax.replay.ReplayPool` and engine i's transitions go to its part.
+    ``learner``: the state and its update (:class:`Learner`). ``start``: the counters to go on from,
+    updated in place as the loop goes (the callbacks may read it).
+
+    Engine i starts episode number ``start.episodes + i``, and every new episode takes the next free
+    number, whose ``streams.episode_seed`` resets its environment and whose key starts its noise
+    process. The acting keys fold the step counter into ``streams.act_key()``, so that a resumed
+    run draws the streams an uninterrupted one would have. The loop ends early when
+    ``callbacks.should_stop()`` says so, when an engine keeps failing, or when the policy's continuous
+    action is not finite (its parameters have diverged); the result says which.
+    """
+    callbacks = callbacks or Callbacks()
+    position = start if start is not None else Position()  # updated in place: callbacks may read it
+    n = len(envs)
+    act_key = streams.act_key()
+    noise_key = learner.place(streams.noise_key())  # fold_in runs where act runs
+
+    @jit
+    def act(state, obs, noise_state, step):
+        """One act for all engines: the agent's act vmapped over observations, noise states and keys.
+        The keys derive from the step counter, in here because PRNG ops run eagerly outside jit cost
+        about a millisecond each on the host."""
+        keys = jax.random.split(jax.random.fold_in(act_key, step), n)
+        return jax.vmap(agent.pure_act, in_axes=(None, 0, 0, 0, None))(state, obs, noise_state, keys, True)
+
+    def new_noise(episode: int):
+        return learner.init_noise(jax.random.fold_in(noise_key, episode))
+
+    obs, noise = [], []
+    for i, env in enumerate(envs.envs):
+        obs.append(env.reset(seed=streams.episode_seed(position.episodes + i))[0])
+        noise.append(new_noise(position.episodes + i))
+    next_episode = position.episodes + n
+    noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
+    episode_return, episode_length = [0.0] * n, [0] * n
+    returns, lengths = [], []
+    add = [buffer.add] if n == 1 else [functools.partial(buffer.add, i) for i in range(n)]
+    newest_frame = buffer.newest_frame
+    # The schedule as plain locals: attribute reads in this loop add up over a million steps.
+    total_steps, train_freq, batch_size = schedule.total_steps, schedule.train_freq, schedule.batch_size
+    learning_starts, log_every, checkpoint_every = schedule.learning_starts, schedule.log_every_updates, schedule.checkpoint_every
+    reward_scale = schedule.reward_scale
+    step, updates = position.step, position.updates
+    rate_step, rate_time = step, time.perf_counter()
+    result = LoopResult(None, position, returns, lengths)
+    while step < total_steps:
+        action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
+        discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
+        if not np.isfinite(continuous).all():  # finite updates can still diverge (a learning rate far too large)
+            result.failure = (f"the policy's continuous action is {continuous.tolist()} at step {step}: its "
+                              f"parameters have diverged")
+            result.state_is_sound = False
+            break
+        env_actions = [agent.to_env_action(int(discrete[i]), continuous[i]) for i in range(n)]
+        try:
+            results = envs.step(env_actions)
+        except EngineFailure as error:
+            result.failure = f"{error}; stopped at step {step}"
+            break
+        if callbacks.on_action is not None:
+            callbacks.on_action(np.concatenate([a_c for _, a_c in env_actions]))
+        done_envs = []
+        for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
+            if step >= total_steps:
+                break  # the last step's other engines: their transitions would overshoot the budget
+            add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale, terminated, truncated,
+                   newest_frame(next_obs))
+            step += 1
+            obs[i] = next_obs
+            episode_return[i] += reward
+            episode_length[i] += 1
+            if terminated or truncated:
+                position.episodes += 1
+                returns.append(episode_return[i])
+                lengths.append(episode_length[i])
+                if callbacks.on_episode is not None:
+                    callbacks.on_episode(EpisodeEnd(step, position.episodes, i, episode_return[i], episode_length[i], info))
+                try:
+                    obs[i] = envs.envs[i].reset(seed=streams.episode_seed(next_episode))[0]
+                except EngineFailure as error:
+                    result.failure = f"{error}; stopped at step {step}"
+                    break
+                done_envs.append((i, next_episode))
+                next_episode += 1
+                episode_return[i], episode_length[i] = 0.0, 0
+            if update_due(step, learning_starts, train_freq, buffer):
+                metrics = learner.update(buffer.sample(batch_size))
+                updates += 1  # counted here: reading learner.state.step would wait for the update
+                if callbacks.on_update is not None:
+                    callbacks.on_update(updates, metrics)
+                if updates % log_every == 0 and callbacks.on_log is not None:
+                    now = time.perf_counter()
+                    rate = (step - rate_step) / max(now - rate_time, 1e-9)
+                    rate_step, rate_time = step, now
+                    position.step, position.updates = step, updates
+                    callbacks.on_log(step, updates, metrics, rate)
+            if checkpoint_every and step % checkpoint_every == 0 and callbacks.on_checkpoint is not None:
+                position.step, position.updates = step, updates
+                callbacks.on_checkpoint(step)
+        position.step, position.updates = step, updates
+        if result.failure is not None:
+            break
+        for i, episode in done_envs:  # a fresh noise process for each new episode
+            noise_state = jax.tree.map(lambda all_, new: all_.at[i].set(new), noise_state, new_noise(episode))
+        if callbacks.on_step is not None:
+            callbacks.on_step(step)
+        if callbacks.should_stop is not None and callbacks.should_stop():
+            result.stopped = True
+            break
+    position.step, position.updates = step, updates
+    result.state = learner.state
+    return result
 
 
-def collect_and_learn(
-    env: gym.Env,
-    agent: Agent,
-    state: Any,
-    buffer: ReplayBuffer,
-    key: jax.Array,
-    total_steps: int,
-    learning_starts: int,
-    train_freq: int,
-    batch_size: int,
-    metrics_every: int = 100,
-    seed: int = 0,
-    on_episode: Callable[[int, float, int, dict], None] | None = None,
-    overlap: bool = False,
-) -> LoopResult:
-    """Train for ``total_steps`` environment steps; returns the new state and per-episode returns.
-    ``overlap``: act on parameters one update old while the newest update runs (see :class:`Learner`)."""
+def collect_and_learn(env: gym.Env, agent: Agent, state: Any, buffer, seed: int, total_steps: int,
+                      learning_starts: int, train_freq: int, batch_size: int, overlap: bool = False,
+                      callbacks: Callbacks | None = None) -> LoopResult:
+    """:func:`run_loop` over one environment from ``state``, the streams of root ``seed``; the result
+    lists the episodes' returns and lengths. ``overlap``: act on parameters one update old while the
+    newest update runs (see :class:`Learner`)."""
+    schedule = Schedule(total_steps, learning_starts, train_freq, batch_size)
     learner = Learner(agent, state, overlap)
-    obs, info = env.reset(seed=seed)
-    key, k_noise = split_key(learner.place(key))
-    noise_state = learner.init_noise(k_noise)
-    episode_return, episode_length = 0.0, 0
-    returns, lengths, logged = [], [], []
-    updates = 0
-    for step in range(total_steps):
-        key, k_act = split_key(key)
-        next_obs, reward, terminated, truncated, info, noise_state = act_and_store(
-            agent, learner.acting, env, buffer, obs, noise_state, k_act
-        )
-        episode_return += reward
-        episode_length += 1
-        obs = next_obs
-        if terminated or truncated:
-            returns.append(episode_return)
-            lengths.append(episode_length)
-            if on_episode is not None:
-                on_episode(step + 1, episode_return, episode_length, info)
-            obs, info = env.reset()
-            key, k_noise = split_key(key)
-            noise_state = learner.init_noise(k_noise)
-            episode_return, episode_length = 0.0, 0
-        if update_due(step + 1, learning_starts, train_freq, buffer):
-            metrics = learner.update(buffer.sample(batch_size))
-            updates += 1
-            if updates % metrics_every == 0:
-                logged.append(metrics)
-    return LoopResult(learner.state, returns, lengths, logged, total_steps)
+    return run_loop(SingleEnv(env), agent, learner, buffer, SeedStreams(seed), schedule, callbacks)
 
 
 def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000,

@@ -18,21 +18,9 @@ stored: the window is read from the slots that follow t.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
-
-class Batch(NamedTuple):
-    obs: np.ndarray  # (B, H, W, S) uint8
-    action_discrete: np.ndarray  # (B,) int32
-    action_continuous: np.ndarray  # (B, n) float32
-    reward: np.ndarray  # (B,) float32
-    terminated: np.ndarray  # (B,) float32: 1 where s_{t+1} is terminal (no bootstrap)
-    next_obs: np.ndarray  # (B, H, W, S) uint8
-    # (B,) float32 gamma^k for an n-step batch (k steps to ``next_obs``); None for one-step batches,
-    # whose targets use the agent's gamma (see ``agents.base.bootstrap_discount``).
-    discount: np.ndarray | None = None
+from dacan_jax.types import Batch
 
 
 class ReplayBuffer:

@@ -7,12 +7,34 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import (
+    DacanConfig,
+    DdpgConfig,
+    DdqnConfig,
+    MaddpgConfig,
+    NncConfig,
+    make,
+)
 from dacan_jax.agents.action_maps import ButtonMapping, TurnTable
-from dacan_jax.agents.ddpg import ddpg_td_target, deterministic_policy_loss, squared_td_loss
-from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
+from dacan_jax.agents.ddpg import (
+    ddpg_td_target,
+    deterministic_policy_loss,
+    squared_td_loss,
+)
+from dacan_jax.agents.ddqn import (
+    double_q_target,
+    epsilon_greedy,
+    linear_epsilon,
+    q_learning_loss,
+)
 from dacan_jax.agents.maddpg import maddpg_actor_loss
-from dacan_jax.envs import DoomEnvConfig, EnvSpec, HybridProbeEnv, doom_spec, spec_from_env
+from dacan_jax.envs import (
+    DoomEnvConfig,
+    EnvSpec,
+    HybridProbeEnv,
+    doom_spec,
+    spec_from_env,
+)
 from dacan_jax.loop import collect_and_learn, evaluate_greedy
 from dacan_jax.noise import NoiseConfig
 from dacan_jax.replay import Batch, ReplayBuffer
@@ -238,8 +260,8 @@ def test_act_returns_the_agents_own_action_and_a_valid_env_action(name):
 def solve_probe(agent_name, config, env, steps=2000, seed=1):
     agent = make(agent_name, spec_from_env(env), config)
     buffer = ReplayBuffer(5000, env.observation_space.shape[:2], 1, agent.action_spec.num_continuous, seed=seed)
-    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, jax.random.key(seed + 1),
-                               total_steps=steps, learning_starts=200, train_freq=1, batch_size=64, seed=seed)
+    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, seed,
+                               total_steps=steps, learning_starts=200, train_freq=1, batch_size=64)
     return evaluate_greedy(env, agent, result.state, episodes=200).mean()
 
 

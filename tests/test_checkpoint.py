@@ -5,9 +5,9 @@ import jax
 import numpy as np
 
 from dacan_jax.agents import DacanConfig, make
+from dacan_jax.checkpointing import Checkpointer, checkpoint_steps
 from dacan_jax.envs import EnvSpec
 from dacan_jax.replay import ReplayBuffer
-from dacan_jax.train import Checkpointer, checkpoint_steps
 
 FRAME, STACK, N = (36, 36), 2, 2
 

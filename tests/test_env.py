@@ -6,7 +6,14 @@ import numpy as np
 import psutil
 import pytest
 
-from dacan_jax.envs import DiscretisedTurnEnv, DoomEnvConfig, HybridDoomEnv, available_scenarios, doom_spec, spec_from_env
+from dacan_jax.envs import (
+    DiscretisedTurnEnv,
+    DoomEnvConfig,
+    HybridDoomEnv,
+    available_scenarios,
+    doom_spec,
+    spec_from_env,
+)
 
 
 def engine_processes():

@@ -15,10 +15,18 @@ import numpy as np
 import psutil
 import pytest
 
-from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import (
+    DacanConfig,
+    DdpgConfig,
+    DdqnConfig,
+    HybridSacConfig,
+    MaddpgConfig,
+    NncConfig,
+    make,
+)
+from dacan_jax.checkpointing import checkpoint_steps
 from dacan_jax.envs import EnvSpec
 from dacan_jax.replay import Batch
-from dacan_jax.train import checkpoint_steps
 
 TINY = ["train.learning_starts=64", "buffer.capacity=1500", "train.log_every_updates=10", "train.batch_size=16"]
 
@@ -212,8 +220,8 @@ def test_a_non_finite_update_is_not_applied(name):
 @pytest.mark.parametrize("agent, rate", [("dacan", ["agent.critic_learning_rate=1e30", "agent.actor_learning_rate=1e30"]),
                                          ("ddqn", ["agent.learning_rate=1e30"])])
 def test_a_learning_rate_that_blows_up_stops_the_run_with_finite_checkpoints(tmp_path, agent, rate):
+    from dacan_jax.checkpointing import all_finite
     from dacan_jax.evaluate import load_run
-    from dacan_jax.train import all_finite
 
     run_dir = tmp_path / "run"
     result = run_train(f"agent={agent}", "train.total_steps=3000", "checkpoint.every_steps=50", *TINY, *rate,
@@ -264,8 +272,8 @@ def test_a_full_disk_is_a_warning_training_goes_on_and_the_older_checkpoint_rest
 
 
 def test_a_failing_write_is_a_warning_and_the_older_checkpoint_restores(tmp_path, capsys, monkeypatch):
+    from dacan_jax.checkpointing import Checkpointer
     from dacan_jax.replay import ReplayBuffer
-    from dacan_jax.train import Checkpointer
 
     agent = make("ddqn", SPEC, CONFIGS["ddqn"])
     state = agent.init(jax.random.key(0))

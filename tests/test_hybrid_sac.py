@@ -7,10 +7,13 @@ import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from dacan_jax.agents import DacanConfig, HybridSacConfig, make
-from dacan_jax.agents.dacan import discrete_actor_loss, discrete_advantage, expected_discrete_actor_loss
+from dacan_jax.agents.dacan import (
+    discrete_actor_loss,
+    discrete_advantage,
+    expected_discrete_actor_loss,
+)
 from dacan_jax.agents.hybrid_sac import (
     continuous_policy_loss,
     discrete_policy_loss,
@@ -134,8 +137,8 @@ def probe_run(agent_name, config, seed=1, steps=2000):
     env = HybridProbeEnv(num_discrete=3, num_continuous=1)
     agent = make(agent_name, spec_from_env(env), config)
     buffer = ReplayBuffer(5000, (36, 36), 1, 1, seed=seed)
-    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, jax.random.key(seed + 1),
-                               total_steps=steps, learning_starts=200, train_freq=1, batch_size=64, seed=seed)
+    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, seed,
+                               total_steps=steps, learning_starts=200, train_freq=1, batch_size=64)
     return evaluate_greedy(env, agent, result.state, episodes=200).mean()
 
 

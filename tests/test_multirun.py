@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from dacan_jax.train import checkpoint_steps
+from dacan_jax.checkpointing import checkpoint_steps
 
 TINY = ["train.total_steps=150", "checkpoint.every_steps=100", "train.learning_starts=64", "buffer.capacity=1500",
         "train.log_every_updates=10", "train.batch_size=16"]

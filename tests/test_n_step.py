@@ -6,15 +6,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_replay import NaiveStackBuffer, fill
 
-from dacan_jax.agents import DacanConfig, DdpgConfig, DdqnConfig, HybridSacConfig, MaddpgConfig, NncConfig, make
+from dacan_jax.agents import (
+    DacanConfig,
+    DdpgConfig,
+    DdqnConfig,
+    HybridSacConfig,
+    MaddpgConfig,
+    make,
+)
 from dacan_jax.agents.base import augment_batch, random_shift
 from dacan_jax.envs import EnvSpec, HybridProbeEnv, spec_from_env
 from dacan_jax.loop import collect_and_learn, evaluate_greedy
 from dacan_jax.noise import NoiseConfig
 from dacan_jax.replay import Batch, ReplayBuffer
-
-from test_replay import NaiveStackBuffer, fill
 
 FRAME = (2, 2)
 
@@ -183,8 +189,8 @@ def delayed_probe_greedy(agent_name, config, env, steps, seed=1):
     n_step = getattr(config, "n_step", 1)
     buffer = ReplayBuffer(10_000, (36, 36), 1, agent.action_spec.num_continuous, seed=seed, n_step=n_step,
                           gamma=config.gamma)
-    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, jax.random.key(seed + 1),
-                               total_steps=steps, learning_starts=400, train_freq=1, batch_size=64, seed=seed)
+    result = collect_and_learn(env, agent, agent.init(jax.random.key(seed)), buffer, seed,
+                               total_steps=steps, learning_starts=400, train_freq=1, batch_size=64)
     # Every episode is 4 steps and pays at the last one: the greedy return is the decision's reward.
     return evaluate_greedy(env, agent, result.state, episodes=100).mean()
 
@@ -247,7 +253,7 @@ def test_overestimation_diagnostic_by_hand():
     """Q = 2 everywhere against episodes whose discounted returns are known: the ratio is 2 / mean G."""
     from types import SimpleNamespace
 
-    from dacan_jax.train import Diagnostics
+    from dacan_jax.runlog import Diagnostics
 
     gamma = 0.5
     buffer = ReplayBuffer(64, FRAME, 1, 1, seed=0)

@@ -1,6 +1,5 @@
 """The quickstart notebook runs to the end (with a tiny budget), so it cannot rot."""
 
-import os
 from pathlib import Path
 
 import nbformat

@@ -42,7 +42,7 @@ def test_dacan_solves_the_hybrid_probe(num_continuous, overlap):
     buffer = ReplayBuffer(5000, (36, 36), 1, num_continuous, seed=1)
     start = time.perf_counter()
     result = collect_and_learn(
-        env, agent, state, buffer, jax.random.key(2), total_steps=2000, learning_starts=200, train_freq=1, batch_size=64, seed=1,
+        env, agent, state, buffer, 1, total_steps=2000, learning_starts=200, train_freq=1, batch_size=64,
         overlap=overlap,
     )
     elapsed = time.perf_counter() - start

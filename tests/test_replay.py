@@ -129,7 +129,6 @@ def test_replay_pool_samples_from_every_engine_and_round_trips():
     from dacan_jax.replay import ReplayPool
 
     pool = ReplayPool(3, 300, FRAME, 2, 1, seed=0)
-    rng = np.random.default_rng(0)
     for t in range(120):
         for i in range(3):
             frame = np.full(FRAME, 10 * i + 1, np.uint8)  # engine i's frames are all 10 i + 1

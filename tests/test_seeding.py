@@ -34,7 +34,7 @@ def test_the_streams_are_a_function_of_the_seed():
 
 
 def test_version_1_is_what_runs_saved_before_it_used():
-    """Checkpoints without a ``seeding`` entry resume with these streams (dacan_jax.train.saved_seeding)."""
+    """Checkpoints without a ``seeding`` entry resume with these streams (dacan_jax.checkpointing.saved_seeding)."""
     old = SeedStreams(3, version=1)
     assert key_bits(old.init_key()) == key_bits(jax.random.key(3))
     assert key_bits(old.act_key()) == key_bits(jax.random.key(4))

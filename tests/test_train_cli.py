@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from dacan_jax.train import checkpoint_steps
+from dacan_jax.checkpointing import checkpoint_steps
 
 TINY = ["train.learning_starts=64", "buffer.capacity=1500", "train.log_every_updates=10", "train.batch_size=16"]
 
@@ -52,6 +52,15 @@ def test_tiny_training_run_writes_metrics_checkpoint_and_plot(tiny_run):
     assert "done: 300 steps" in result.stdout
 
 
+def video_stream(path) -> str:
+    """The container's description of its video stream, as ffmpeg reads it (``Video: h264 (High) ...``)."""
+    import imageio_ffmpeg
+
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(path)], capture_output=True, text=True)
+    line = next(line for line in probe.stderr.splitlines() if "Video:" in line)
+    return line[line.index("Video:"):]
+
+
 def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
     import cv2
 
@@ -69,7 +78,12 @@ def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
     assert summary["return"]["mean"] == pytest.approx(np.mean(returns))
     assert summary["return"]["min"] == min(returns) and summary["return"]["max"] == max(returns)
     assert set(summary["kills"]) == {"mean", "std", "min", "max"}
+    assert summary["run"] == run_dir.name and summary["video"] == "evaluation/step_300.mp4"  # no machine's paths
     video = cv2.VideoCapture(str(run_dir / "evaluation" / "step_300.mp4"))
+    fourcc = int(video.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").decode().lower()
+    assert fourcc in ("avc1", "h264"), fourcc  # H.264, which browsers play (mp4v, MPEG-4 part 2, they do not)
+    assert video_stream(run_dir / "evaluation" / "step_300.mp4").startswith("Video: h264")
+    assert "yuv420p" in video_stream(run_dir / "evaluation" / "step_300.mp4")
     frames = 0
     while True:
         ok, frame = video.read()
@@ -241,9 +255,9 @@ def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_pat
     import jax
 
     from dacan_jax.agents import DacanConfig, make
+    from dacan_jax.checkpointing import Checkpointer
     from dacan_jax.envs import DoomEnvConfig, doom_spec
     from dacan_jax.replay import ReplayPool
-    from dacan_jax.train import Checkpointer
 
     run_dir = tmp_path / "run"
     result = run_train("env.num_envs=3", "train.total_steps=450", "checkpoint.every_steps=450", "buffer.capacity=3000",

@@ -17,7 +17,7 @@ from dacan_jax.agents.ddqn import DdqnConfig, DdqnState, make_ddqn
 from dacan_jax.agents.hybrid_sac import HybridSacConfig, HybridSacState, make_hybrid_sac
 from dacan_jax.agents.maddpg import MaddpgConfig, make_maddpg
 from dacan_jax.agents.nnc import NncConfig, NncState, make_nnc
-from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.types import EnvSpec
 
 # name -> (factory, default config class). Baselines register here too.
 REGISTRY: dict[str, tuple[Callable[[EnvSpec, Any], Agent], type]] = {

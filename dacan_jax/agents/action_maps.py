@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dacan_jax.envs.spec import EnvSpec
-from dacan_jax.envs.vizdoom_env import DISCRETE_ACTION_BUTTONS, make_turn_actions
+from dacan_jax.types import DISCRETE_ACTION_BUTTONS, EnvSpec, make_turn_actions
 
 
 class TurnTable:

@@ -13,17 +13,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from dacan_jax.types import Action
+
 T = TypeVar("T")
 
 
 class OnlineAndTarget(NamedTuple, Generic[T]):
     online: T
     target: T
-
-
-class Action(NamedTuple):
-    discrete: jax.Array  # () int32, the index a_d
-    continuous: jax.Array  # (n,) float32 in [-1, 1]
 
 
 class ActionSpec(NamedTuple):
@@ -191,7 +188,7 @@ def validate_common(config) -> None:
 
 def bootstrap_discount(batch, gamma: float):
     """The factor of the bootstrapped value in a TD target: gamma for a one-step batch, the batch's
-    gamma^k per transition for an n-step one (``replay.Batch.discount``)."""
+    gamma^k per transition for an n-step one (``types.Batch.discount``)."""
     return gamma if batch.discount is None else batch.discount
 
 

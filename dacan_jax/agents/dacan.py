@@ -28,14 +28,25 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, augment_batch, bootstrap_discount, entropy, explore_continuous,
-    linear_schedule, make_agent, make_optimizer, polyak, update_is_finite, validate_augmentation, validate_common,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    augment_batch,
+    bootstrap_discount,
+    entropy,
+    explore_continuous,
+    linear_schedule,
+    make_agent,
+    make_optimizer,
+    polyak,
+    update_is_finite,
+    validate_augmentation,
+    validate_common,
 )
-from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import HybridNetworks, HybridParams
 from dacan_jax.noise import NoiseConfig, make_noise
-from dacan_jax.replay import Batch
-
+from dacan_jax.types import Batch, EnvSpec
 
 DISCRETE_ACTOR_LOSSES = ("sampled", "expected")
 

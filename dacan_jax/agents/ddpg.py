@@ -26,13 +26,21 @@ import optax
 
 from dacan_jax.agents.action_maps import ButtonMapping
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
-    update_is_finite, validate_common,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    bootstrap_discount,
+    explore_continuous,
+    make_agent,
+    make_optimizer,
+    polyak,
+    update_is_finite,
+    validate_common,
 )
-from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
 from dacan_jax.noise import NoiseConfig, make_noise
-from dacan_jax.replay import Batch
+from dacan_jax.types import Batch, EnvSpec
 
 
 @dataclasses.dataclass(frozen=True)

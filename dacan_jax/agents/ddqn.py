@@ -22,12 +22,18 @@ import optax
 
 from dacan_jax.agents.action_maps import TurnTable
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, make_agent, make_optimizer, update_is_finite,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    bootstrap_discount,
+    make_agent,
+    make_optimizer,
+    update_is_finite,
     validate_common,
 )
-from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import QNetwork
-from dacan_jax.replay import Batch
+from dacan_jax.types import Batch, EnvSpec
 
 
 @dataclasses.dataclass(frozen=True)

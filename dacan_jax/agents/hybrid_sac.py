@@ -33,12 +33,20 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, entropy, make_agent, make_optimizer, polyak,
-    update_is_finite, validate_common,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    bootstrap_discount,
+    entropy,
+    make_agent,
+    make_optimizer,
+    polyak,
+    update_is_finite,
+    validate_common,
 )
-from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
-from dacan_jax.replay import Batch
+from dacan_jax.types import Batch, EnvSpec
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 

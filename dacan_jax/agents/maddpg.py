@@ -21,7 +21,15 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    bootstrap_discount,
+    explore_continuous,
+    make_agent,
+    make_optimizer,
+    polyak,
     update_is_finite,
 )
 from dacan_jax.agents.dacan import mixed_continuous_actions
@@ -33,10 +41,9 @@ from dacan_jax.agents.ddpg import (
     ddpg_td_target,
     squared_td_loss,
 )
-from dacan_jax.envs.spec import EnvSpec
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
 from dacan_jax.noise import make_noise
-from dacan_jax.replay import Batch
+from dacan_jax.types import Batch, EnvSpec
 
 
 class MaddpgConfig(DdpgConfig):

@@ -22,15 +22,27 @@ import jax.numpy as jnp
 import optax
 
 from dacan_jax.agents.base import (
-    Action, ActionSpec, Agent, OnlineAndTarget, bootstrap_discount, explore_continuous, make_agent, make_optimizer, polyak,
+    Action,
+    ActionSpec,
+    Agent,
+    OnlineAndTarget,
+    bootstrap_discount,
+    explore_continuous,
+    make_agent,
+    make_optimizer,
+    polyak,
     update_is_finite,
 )
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
-from dacan_jax.agents.ddqn import double_q_target, epsilon_greedy, linear_epsilon, q_learning_loss
-from dacan_jax.envs.spec import EnvSpec
+from dacan_jax.agents.ddqn import (
+    double_q_target,
+    epsilon_greedy,
+    linear_epsilon,
+    q_learning_loss,
+)
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams, QNetwork
 from dacan_jax.noise import NoiseConfig, make_noise
-from dacan_jax.replay import Batch
+from dacan_jax.types import Batch, EnvSpec
 
 
 @dataclasses.dataclass(frozen=True)

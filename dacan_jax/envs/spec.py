@@ -1,25 +1,12 @@
-"""What an agent needs to know about an environment, and nothing more."""
+"""Reading an :class:`~dacan_jax.types.EnvSpec` off a gymnasium environment."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import gymnasium as gym
 
+from dacan_jax.types import EnvSpec
 
-class EnvSpec(NamedTuple):
-    obs_shape: tuple[int, ...]  # (height, width, frame_stack), uint8
-    num_discrete: int  # k discrete actions
-    num_continuous: int  # n continuous actions in [-1, 1]
-    # What the baselines need to map their own actions onto the environment's: the names of the
-    # discrete actions (ViZDoom button sets, for DDPG's threshold mapping) and the degrees that a
-    # continuous action of 1 turns (for DDQN's discretised turns). None where there are none.
-    discrete_action_names: tuple[str, ...] | None = None
-    max_turn_degrees: float | None = None
-    # How discrete-only agents (DDQN) turn: these offsets in degrees, combined with the discrete
-    # actions by "union" or "product" (see ``envs.make_turn_actions``). None: not discretised.
-    discretised_turns: tuple[float, ...] | None = None
-    turn_combine: str = "union"
+__all__ = ["EnvSpec", "spec_from_env", "spec_from_spaces"]
 
 
 def spec_from_spaces(observation_space: gym.Space, action_space: gym.Space) -> EnvSpec:

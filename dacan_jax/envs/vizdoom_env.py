@@ -24,18 +24,8 @@ import numpy as np
 import vizdoom as vzd
 
 from dacan_jax import faults
-
-# Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6).
-DISCRETE_ACTION_BUTTONS: dict[str, tuple[str, ...]] = {
-    "NoOp": (),
-    "Shoot": ("ATTACK",),
-    "Walk": ("MOVE_FORWARD",),
-    "WalkAndShoot": ("MOVE_FORWARD", "ATTACK"),
-    "WalkBackward": ("MOVE_BACKWARD",),
-    "StrafeLeft": ("MOVE_LEFT",),
-    "StrafeRight": ("MOVE_RIGHT",),
-    "Use": ("USE",),
-}
+from dacan_jax.faults import EngineFailure
+from dacan_jax.types import DISCRETE_ACTION_BUTTONS, make_turn_actions  # noqa: F401 (re-exported)
 
 # The paper's action sets (section 6): Deadly Corridor with four, Defend The Center with two.
 SCENARIO_DISCRETE_ACTIONS: dict[str, tuple[str, ...]] = {
@@ -56,10 +46,6 @@ INFO_KEYS = (*INFO_VARIABLES, *(v.lower() for v in POSE_VARIABLES))
 ENGINE_ERRORS = (vzd.ViZDoomUnexpectedExitException, vzd.ViZDoomIsNotRunningException, vzd.ViZDoomErrorException,
                  vzd.MessageQueueException, vzd.SharedMemoryException)
 MAX_CONSECUTIVE_RESTARTS = 3  # engine restarts without a finished episode between them, before giving up
-
-
-class EngineFailure(RuntimeError):
-    """The engine kept failing: restarted ``MAX_CONSECUTIVE_RESTARTS`` times without a finished episode."""
 
 
 def available_scenarios() -> list[str]:
@@ -396,29 +382,6 @@ class HybridDoomEnv(gym.Env):
     @staticmethod
     def _info_of(values) -> dict[str, float]:
         return dict(zip(INFO_KEYS, map(float, values)))
-
-
-def make_turn_actions(
-    discrete_action_names: Sequence[str], turn_degrees: Sequence[float], combine: str
-) -> list[tuple[int, float]]:
-    """The discrete-only action table: a list of ``(discrete_index, turn_degrees)``.
-
-    ``combine="union"``: every discrete action without turning, then each turn with ``NoOp``
-    (k + len(turns) actions). ``combine="product"``: every discrete action with every turn and
-    with no turn (k * (len(turns) + 1) actions, minus duplicates).
-    """
-    if combine == "union":
-        if "NoOp" not in discrete_action_names:
-            raise ValueError(f"combine='union' needs a 'NoOp' discrete action to turn with; got {list(discrete_action_names)}")
-        noop = list(discrete_action_names).index("NoOp")
-        table = [(d, 0.0) for d in range(len(discrete_action_names))]
-        table += [(noop, float(t)) for t in turn_degrees if t != 0]
-    elif combine == "product":
-        turns = [0.0] + [float(t) for t in turn_degrees if t != 0]
-        table = [(d, t) for d in range(len(discrete_action_names)) for t in turns]
-    else:
-        raise ValueError(f"combine={combine!r}; valid: 'union', 'product'")
-    return table
 
 
 class DiscretisedTurnEnv(gym.Env):

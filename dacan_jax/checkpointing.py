@@ -1,0 +1,163 @@
+"""Checkpoints of a training run: the agent's state, the replay buffer and the host counters, with
+orbax, in ``RUN_DIR/checkpoints/<step>/``.
+
+Orbax writes each step into a temporary directory and renames it when complete, so a crash during a
+write leaves the previous checkpoint restorable; a write that fails (a full disk, permissions) is a
+warning and the next interval tries again (:meth:`Checkpointer.try_save`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import logging
+import os
+import re
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+
+@contextlib.contextmanager
+def quiet_logging():
+    """No log records within (orbax logs each failed write of its threads with a traceback)."""
+    logging.disable(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logging.disable(logging.NOTSET)
+
+
+def describe_write_error(error: Exception) -> str:
+    """A short reason for a failed write: the OS error where one is named (orbax reports ENOSPC as a
+    ValueError whose text ends in ``[os_error_code='28']``), else the error's first line, cut short."""
+    if isinstance(error, OSError) and error.errno:
+        return f"{errno.errorcode.get(error.errno, error.errno)}: {os.strerror(error.errno)}"
+    found = re.search(r"os_error_code='(\d+)'", str(error))
+    if found:
+        code = int(found.group(1))
+        return f"{errno.errorcode.get(code, code)}: {os.strerror(code)}"
+    first = (str(error).splitlines() or [""])[0]
+    return f"{type(error).__name__}: {first[:160]}"
+
+
+@jax.jit
+def all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+                              if jnp.issubdtype(x.dtype, jnp.floating)] or [jnp.bool_(True)]))
+
+
+def saved_seeding(checkpointer) -> int:
+    """The seeding version of the newest checkpoint's run (1 for one saved before versions existed)."""
+    step = checkpointer.manager.latest_step()
+    try:
+        meta = checkpointer.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception:  # unreadable: the restore proper reports it
+        return 1
+    return int(meta.get("seeding", 1))
+
+
+def checkpoint_steps(run_dir: Path) -> list[int]:
+    directory = run_dir / "checkpoints"
+    if not directory.is_dir():
+        return []
+    return sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
+
+
+class Checkpointer:
+    """orbax ``CheckpointManager`` over the training state, the replay buffer and host counters."""
+
+    def __init__(self, directory: Path, keep: int, save_buffer: bool):
+        self.save_buffer = save_buffer
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, enable_async_checkpointing=False)
+        self.manager = ocp.CheckpointManager(directory.resolve(), options=options)
+
+    def save(self, step: int, state, buffer, meta: dict) -> None:
+        items = {"state": ocp.args.StandardSave(state._replace(key=jax.random.key_data(state.key)))}
+        if self.save_buffer:
+            buffer_state = buffer.state_dict()
+            meta = dict(meta, buffer_counters=buffer_state["counters"], buffer_rng=buffer_state["rng_state"])
+            # Orbax cannot write zero-size arrays (DDQN stores no continuous action): they are rebuilt.
+            items["buffer"] = ocp.args.StandardSave({k: v for k, v in buffer_state["arrays"].items() if v.size})
+        items["meta"] = ocp.args.JsonSave(meta)
+        self.manager.save(step, args=ocp.args.Composite(**items), force=True)
+        self.manager.wait_until_finished()
+
+    def try_save(self, step: int, state, buffer, meta: dict) -> bool:
+        """:meth:`save`, but a failed write (disk full, permissions) is one warning line and False:
+        the previous checkpoints stay as they were, the unfinished directory is removed, and the
+        caller tries again later. Orbax's own report of the failure (tracebacks from its writer
+        threads) goes to ``checkpoint_errors.log`` beside the checkpoints, not to the terminal."""
+        if not bool(all_finite(state.params)):
+            print(f"warning: not saving checkpoint {step}: the training state is not finite", file=sys.stderr, flush=True)
+            return False
+        directory = Path(self.manager.directory)
+        needed = sum(getattr(x, "nbytes", 0) for x in jax.tree.leaves(state))
+        if self.save_buffer:
+            needed += sum(getattr(v, "nbytes", 0) for v in jax.tree.leaves(buffer.state_dict()["arrays"]))
+        free = shutil.disk_usage(directory).free
+        if free < needed:  # a full disk, found before orbax starts writing (and fails in its threads)
+            print(f"warning: checkpoint {step} was not written (ENOSPC: {free / 2**20:.0f} MiB free in {directory}, "
+                  f"about {needed / 2**20:.0f} MiB needed); training goes on and the next interval tries again; "
+                  f"the newest on disk is {self.manager.latest_step()}", file=sys.stderr, flush=True)
+            return False
+        with tempfile.TemporaryFile() as captured, quiet_logging():
+            sys.stderr.flush()
+            saved_fd = os.dup(2)
+            os.dup2(captured.fileno(), 2)
+            try:
+                self.save(step, state, buffer, meta)
+                error = None
+            except Exception as exc:  # orbax reports an OSError as its own ValueError
+                error = exc
+            finally:
+                sys.stderr.flush()
+                os.dup2(saved_fd, 2)
+                os.close(saved_fd)
+            captured.seek(0)
+            report = captured.read()
+        if error is None:
+            sys.stderr.buffer.write(report)
+            return True
+        with contextlib.suppress(OSError):
+            (directory.parent / "checkpoint_errors.log").write_bytes(report + f"{type(error).__name__}: {error}\n".encode())
+        for unfinished in directory.glob(f"{step}.orbax-checkpoint-tmp*"):
+            shutil.rmtree(unfinished, ignore_errors=True)
+        with contextlib.suppress(Exception):
+            self.manager.reload()
+        print(f"warning: checkpoint {step} was not written ({describe_write_error(error)}); training goes on and the "
+              f"next interval tries again; the newest on disk is {self.manager.latest_step()} "
+              f"(details in {directory.parent / 'checkpoint_errors.log'})", file=sys.stderr, flush=True)
+        return False
+
+    def restore(self, state_template, buffer=None, step: int | None = None):
+        """Restore checkpoint ``step`` (default: the newest) into the structure of ``state_template``;
+        fill ``buffer`` from it when one is given and the checkpoint holds one. Returns (state, meta)."""
+        from dacan_jax import migrate
+
+        step = self.manager.latest_step() if step is None else step
+        template = state_template._replace(key=jax.random.key_data(state_template.key))
+        items = {"state": ocp.args.StandardRestore(jax.tree.map(ocp.utils.to_shape_dtype_struct, template)),
+                 "meta": ocp.args.JsonRestore()}
+        has_buffer = buffer is not None and (Path(self.manager.directory) / str(step) / "buffer").exists()
+        if has_buffer:
+            items["buffer"] = ocp.args.StandardRestore()
+        try:
+            restored = self.manager.restore(step, args=ocp.args.Composite(**items))
+            state = restored["state"]
+        except Exception:  # an earlier layout of the parameters (dacan_jax.migrate), or another agent's run
+            items["state"] = ocp.args.StandardRestore()
+            restored = self.manager.restore(step, args=ocp.args.Composite(**items))
+            state = migrate.to_template(restored["state"], template)
+        state = state._replace(key=jax.random.wrap_key_data(state.key))
+        meta = restored["meta"]
+        if has_buffer:
+            empty = {k: v for k, v in buffer.state_dict()["arrays"].items() if not v.size}
+            buffer.load_state_dict({"arrays": {**empty, **restored["buffer"]}, "counters": meta["buffer_counters"],
+                                    "rng_state": meta["buffer_rng"]})
+        return state, meta
