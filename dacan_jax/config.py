@@ -8,6 +8,7 @@ into the frozen dataclasses the library takes.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import typing
 from dataclasses import dataclass, field
@@ -99,9 +100,21 @@ class CheckpointConf:
 
 
 @dataclass
+class WandbConf:
+    project: str = "dacan_jax"
+    entity: Optional[str] = None
+    group: Optional[str] = None
+
+
+LOGGERS = ("tensorboard", "wandb")
+
+
+@dataclass
 class Config:
     seed: int = 0
     resume: Optional[str] = None
+    logger: str = "tensorboard"  # or wandb (pip install -e ".[wandb]"): W&B beside metrics.csv and TensorBoard
+    wandb: WandbConf = field(default_factory=WandbConf)
     env: EnvConf = field(default_factory=EnvConf)
     agent: Any = MISSING  # one of AGENT_SCHEMAS, chosen by the agent group's YAML
     train: TrainConf = field(default_factory=TrainConf)
@@ -161,6 +174,10 @@ def validate(cfg: Config) -> None:
             raise ValueError(f"{name}={value}; it must be a positive integer")
     if cfg.seed < 0:
         raise ValueError(f"seed={cfg.seed}; it must be an integer >= 0")
+    if cfg.logger not in LOGGERS:
+        raise ValueError(f"logger={cfg.logger!r}; valid: {', '.join(LOGGERS)}")
+    if cfg.logger == "wandb" and importlib.util.find_spec("wandb") is None:
+        raise ValueError("logger=wandb needs the wandb package: pip install -e \".[wandb]\"")
     if t.learning_starts < 0:
         raise ValueError(f"train.learning_starts={t.learning_starts}; it must be >= 0")
     if t.learning_starts > t.total_steps:

@@ -328,11 +328,11 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
 
 def collect_and_learn(env: gym.Env, agent: Agent, state: Any, buffer, seed: int, total_steps: int,
                       learning_starts: int, train_freq: int, batch_size: int, overlap: bool = False,
-                      callbacks: Callbacks | None = None) -> LoopResult:
+                      log_every_updates: int = 100, callbacks: Callbacks | None = None) -> LoopResult:
     """:func:`run_loop` over one environment from ``state``, the streams of root ``seed``; the result
     lists the episodes' returns and lengths. ``overlap``: act on parameters one update old while the
     newest update runs (see :class:`Learner`)."""
-    schedule = Schedule(total_steps, learning_starts, train_freq, batch_size)
+    schedule = Schedule(total_steps, learning_starts, train_freq, batch_size, log_every_updates)
     learner = Learner(agent, state, overlap)
     return run_loop(SingleEnv(env), agent, learner, buffer, SeedStreams(seed), schedule, callbacks)
 

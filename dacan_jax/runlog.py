@@ -7,6 +7,7 @@ from __future__ import annotations
 import collections
 import csv
 import os
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -95,9 +96,12 @@ class MetricsLog:
     """``metrics.csv`` (appended to, so a resumed run writes on; flushed on every row) and the same
     numbers as TensorBoard scalars under ``tensorboard/`` (``tensorboard --logdir RUN_DIR``)."""
 
-    def __init__(self, run_dir: Path, resume_step: int | None = None):
+    def __init__(self, run_dir: Path, resume_step: int | None = None, wandb: dict | None = None):
         """``resume_step``: drop what was logged after that checkpoint step (a run killed after its last
-        checkpoint logged steps that the resumed run replays), in the CSV and in TensorBoard."""
+        checkpoint logged steps that the resumed run replays), in the CSV and in TensorBoard.
+        ``wandb``: also log to Weights & Biases, ``wandb.init``'s keywords (project, entity, group,
+        config); the run's id is kept in ``RUN_DIR/wandb_run_id`` so that a resumed run goes on in
+        the same W&B run (``WANDB_MODE=offline`` writes it under ``RUN_DIR/wandb/`` to sync later)."""
         from tensorboardX import SummaryWriter
 
         path = run_dir / "metrics.csv"
@@ -124,6 +128,7 @@ class MetricsLog:
             self.writer.writeheader()
         self.board = SummaryWriter(str(run_dir / "tensorboard"), flush_secs=30,
                                    purge_step=None if resume_step is None else resume_step + 1)
+        self.wandb = None if wandb is None else start_wandb(run_dir, wandb)
 
     def write(self, **row) -> None:
         self.writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
@@ -132,10 +137,28 @@ class MetricsLog:
         for key, value in row.items():
             if key not in ("kind", "step", "wall_time", "episode", "updates") and value is not None:
                 self.board.add_scalar(f"{kind}/{key}", float(value), global_step=step)
+        if self.wandb is not None:  # against agent_step: a resumed run's steps go back to its checkpoint's
+            values = {f"{kind}/{k}": float(v) for k, v in row.items() if k not in ("kind", "step") and v is not None}
+            self.wandb.log({"agent_step": step, **values})
 
     def close(self) -> None:
         self.file.close()
         self.board.close()
+        if self.wandb is not None:
+            self.wandb.finish()
+
+
+def start_wandb(run_dir: Path, settings: dict):
+    """A W&B run for ``run_dir``: a new one, or the one whose id ``RUN_DIR/wandb_run_id`` holds."""
+    import wandb
+
+    id_file = run_dir / "wandb_run_id"
+    run_id = id_file.read_text().strip() if id_file.exists() else uuid.uuid4().hex[:8]
+    id_file.write_text(run_id + "\n")
+    run = wandb.init(id=run_id, resume="allow", dir=str(run_dir), name=run_dir.name, **settings)
+    run.define_metric("agent_step")
+    run.define_metric("*", step_metric="agent_step")
+    return run
 
 
 def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:

@@ -228,7 +228,13 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("{task.fields[info]}"), TimeRemainingColumn())
     position = Position(int(meta["env_step"]), int(meta["episodes"]), int(state.step))
-    log = MetricsLog(run_dir, resume_step=position.step if resuming else None)
+    wandb = None
+    if cfg.logger == "wandb":
+        from omegaconf import OmegaConf
+
+        wandb = {"project": cfg.wandb.project, "entity": cfg.wandb.entity, "group": cfg.wandb.group,
+                 "config": OmegaConf.to_container(cfg, resolve=True)}
+    log = MetricsLog(run_dir, resume_step=position.step if resuming else None, wandb=wandb)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
     title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"

@@ -230,3 +230,23 @@ def test_rgb_frames_at_another_resolution_stack_frame_major_and_replay_rebuilds_
     assert action.continuous.shape == (1,)
     _, metrics = agent.update_step(state, batch)
     assert np.isfinite(float(metrics["critic_loss"]))
+
+
+@pytest.mark.parametrize("env_id, scenario", [("dacan_jax/DefendTheCenter-v0", "defend_the_center"),
+                                              ("dacan_jax/DeadlyCorridor-v0", "deadly_corridor")])
+def test_gymnasium_ids_reset_and_step_with_config_keywords(env_id, scenario):
+    import gymnasium as gym
+
+    import dacan_jax  # noqa: F401 (registers the ids)
+
+    env = gym.make(env_id, frame_skip=2, frame_height=60, seed=3)
+    try:
+        assert env.unwrapped.config.scenario == scenario and env.unwrapped.config.frame_skip == 2
+        obs, info = env.reset(seed=1)
+        assert obs.shape == (60, 80, 4) and obs.dtype == np.uint8 and "kills" in info
+        obs, reward, terminated, truncated, info = env.step((1, np.array([0.5], np.float32)))
+        assert obs.shape == (60, 80, 4) and np.isfinite(reward) and not terminated and not truncated
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="unknown keyword 'frameskip'"):
+        gym.make(env_id, frameskip=2)

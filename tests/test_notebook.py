@@ -14,4 +14,7 @@ def test_quickstart_notebook_runs_to_the_end(monkeypatch, tmp_path):
     NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     outputs = "".join(o.get("text", "") for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs)
     assert "200 steps" in outputs and "greedy return: mean" in outputs
+    code = "".join(cell.source for cell in notebook.cells if cell.cell_type == "code")
+    assert "collect_and_learn(" in code and "update_step(" not in code  # the project's one host loop, not its own
+    assert "et al" not in "".join(cell.source for cell in notebook.cells)  # the thesis names no authors
     assert not [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs if o.output_type == "error"]

@@ -208,6 +208,7 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["train.total_steps=many"], "train.total_steps='many': Value 'many' of type 'str' could not be converted to Integer"),
         (["train.totl_steps=5"], "unknown key 'train.totl_steps'; valid keys in train: total_steps, learning_starts,"),
         (["agent.noise.kind=pink"], "unknown noise kind 'pink'; valid kinds: simplex, gaussian, ou"),
+        (["logger=mlflow"], "logger='mlflow'; valid: tensorboard, wandb"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
@@ -320,3 +321,21 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
 def test_bad_learning_options_are_one_line(args, message):
     result = run_train("experiment=defend_the_center", *args, timeout=120)
     assert result.returncode == 2 and message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_an_offline_wandb_run_writes_its_files_and_resuming_reuses_its_id(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    run_dir = tmp_path / "run"
+    first = run_train("logger=wandb", "wandb.project=tests", "train.total_steps=150", "checkpoint.every_steps=150", *TINY,
+                      f"hydra.run.dir={run_dir}")
+    assert first.returncode == 0, first.stderr[-2000:]
+    run_id = (run_dir / "wandb_run_id").read_text().strip()
+    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and runs[0].name.endswith(f"-{run_id}")
+    assert (runs[0] / f"run-{run_id}.wandb").stat().st_size > 0  # the logged rows, to sync later
+    second = run_train(f"resume={run_dir}", "train.total_steps=250")
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert (run_dir / "wandb_run_id").read_text().strip() == run_id
+    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
+    assert len(runs) == 2 and all(r.name.endswith(f"-{run_id}") for r in runs)  # the same W&B run, continued
