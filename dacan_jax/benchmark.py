@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
 import io
 import json
 import time
@@ -39,7 +38,7 @@ from dacan_jax.agents import (
 )
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
-from dacan_jax.loop import Learner, act_and_store, request_acting_device
+from dacan_jax.loop import Learner, request_acting_device
 from dacan_jax.replay import Batch, ReplayBuffer
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
@@ -58,16 +57,17 @@ class Case(NamedTuple):
 
 @contextlib.contextmanager
 def without_guard(agent: str):
-    """Within: ``agent``'s module builds and traces its update without the non-finite guard (its
+    """Within: agents build and trace their update without the non-finite guard (the update skeleton's
     ``update_is_finite`` gives None, which :meth:`Adam.step` and :func:`polyak` read as "apply
     unconditionally"): the update as it was before the guard, the reference for its cost."""
-    module = importlib.import_module(f"dacan_jax.agents.{agent}")
-    original = module.update_is_finite
-    module.update_is_finite = lambda *args: None
+    from dacan_jax.agents import base
+
+    original = base.update_is_finite
+    base.update_is_finite = lambda *args: None
     try:
         yield
     finally:
-        module.update_is_finite = original
+        base.update_is_finite = original
 
 
 AGENTS = (
@@ -182,6 +182,16 @@ def bench_update_steps(agents, rounds: int, iters: int) -> tuple[list[dict], dic
                      "fraction_of_peak": float(np.median(fractions)), "gbytes_per_update": p["bytes"] / 1e9,
                      "achieved_gbytes_per_s": p["bytes"] / 1e9 / seconds, "compile_s": p["compile_s"]})
     return rows, ceilings
+
+
+def act_and_store(agent, state, env, buffer, obs, noise_state, key):
+    """One acting step of the host loop as a part to time on its own: ``act`` (the one device fetch),
+    ``env.step``, ``buffer.add``. ``loop.run_loop`` does the same, batched over its environments."""
+    action, noise_state = agent.act(state, obs, noise_state, key, True)
+    discrete, continuous = int(action.discrete), np.asarray(action.continuous)
+    next_obs, reward, terminated, truncated, info = env.step(agent.to_env_action(discrete, continuous))
+    buffer.add(buffer.newest_frame(obs), discrete, continuous, reward, terminated, truncated, buffer.newest_frame(next_obs))
+    return next_obs, reward, terminated, truncated, info, noise_state
 
 
 def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_center") -> dict:

@@ -1,7 +1,7 @@
-"""Reading checkpoints written by earlier layouts of the networks' parameters.
+"""Reading checkpoints written by earlier layouts of the training state.
 
-The layouts changed three times, always for speed (README, Speed and memory), with the same numbers
-after each change:
+The parameters' layout changed three times, always for speed (docs/performance.md), with the same
+numbers after each change, and DDQN's state once, for the shared agent contract:
 
 1. The critic's "actor to critic" layer (DACAN, DDPG, MADDPG, NNC) was one dense layer over [features,
    actions], ``{"kernel": (F + n, W), "bias": (W,)}``; it became its two row blocks,
@@ -13,6 +13,7 @@ after each change:
    ``{"kernel": (inputs, features), "bias"}`` became ``networks.Dense`` ``{"weight": (features, inputs),
    "bias"}`` (stacked layers, the continuous actors', transpose their last two axes), and the
    actor-to-critic layer's blocks became ``{"weight_features": (W, F), "weight_actions": (W, n)}``.
+4. DDQN's ``opt_state`` field became ``opt_states``, the name every other agent's state has.
 
 ``to_template(raw, template)`` rewrites a checkpoint's raw tree (orbax's nested dicts and lists, no
 template) wherever it holds an old layout, then arranges its leaves in ``template``'s structure. The
@@ -44,6 +45,8 @@ def _rewrite(node: Any, template: Any) -> Any:
     if isinstance(node, dict):
         node = dict(node)
         sub = template if isinstance(template, dict) else {}
+        if "opt_state" in node and "opt_states" in sub and "opt_states" not in node:  # DDQN's state before change 4
+            node["opt_states"] = node.pop("opt_state")
         layer, new_layer = node.get("actor_to_critic_layer"), sub.get("actor_to_critic_layer")
 
         def split(kernel, bias):  # the layer as one (F + n, W) kernel -> today's (W, F) and (W, n) weights

@@ -152,3 +152,26 @@ def test_checkpoints_of_the_earlier_parameter_layouts_restore_into_todays(tmp_pa
     # Another agent's checkpoint (DACAN's, into Hybrid SAC): an error that names the first leaf that differs.
     with pytest.raises(ValueError, match=r"^params/online/critic/params/actor_to_critic_layer/bias has shape \(16,\) in the checkpoint"):
         Checkpointer(tmp_path / "dacan_3" / "checkpoints", keep=1, save_buffer=False).restore(agent.init(jax.random.key(0)))
+
+
+def test_a_ddqn_checkpoint_from_before_the_shared_field_names_restores(tmp_path):
+    """DDQN's state called its optimizer state ``opt_state`` (dacan_jax.migrate, change 4)."""
+    from typing import NamedTuple
+
+    from dacan_jax.agents import DdqnConfig
+
+    class OldDdqnState(NamedTuple):
+        params: object
+        opt_state: object
+        step: object
+        key: object
+
+    spec = EnvSpec((*FRAME, STACK), 3, 0)
+    agent = make("ddqn", spec, DdqnConfig(torso_features=32))
+    state = agent.init(jax.random.key(3))
+    state, _ = agent.update_step(state, filled_buffer(seed=0).sample(8))
+    old = OldDdqnState(state.params, state.opt_states, state.step, state.key)
+    directory = tmp_path / "checkpoints"
+    Checkpointer(directory, keep=1, save_buffer=False).save(10, old, None, {"env_step": 10})
+    restored, _ = Checkpointer(directory, keep=1, save_buffer=False).restore(agent.init(jax.random.key(99)))
+    chex.assert_trees_all_equal(as_data(restored), as_data(state))

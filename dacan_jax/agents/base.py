@@ -156,6 +156,71 @@ def make_optimizer(learning_rate: float, max_grad_norm: float | None) -> Adam:
     return Adam(learning_rate, max_grad_norm)
 
 
+@dataclasses.dataclass(frozen=True)
+class Stacked:
+    """One optimizer per network of a stack (every leaf with a leading axis m: DDPG's pairs, the
+    actors of MADDPG), vmapped, so that each network's gradient is clipped on its own."""
+
+    optimizer: Adam
+
+    def init(self, params) -> optax.OptState:
+        return jax.vmap(self.optimizer.init)(params)
+
+    def step(self, grads, state, params, apply=None):
+        return jax.vmap(self.optimizer.step, in_axes=(0, 0, 0, None))(grads, state, params, apply)
+
+
+# -- the one update skeleton --------------------------------------------------------------------------
+#
+# Every agent's state is ``(params: OnlineAndTarget, opt_states, step, key)``, and every agent's
+# update is: gradients of its loss, each network's optimizer, its targets moved, step + 1, key split.
+# The agent modules give the loss, the optimizers and how their targets move; :func:`make_update_step`
+# does the rest.
+
+
+def _gradient_parts(optimizers, grads) -> list:
+    """The gradient trees that the optimizers step, one per optimizer."""
+    if hasattr(optimizers, "step"):
+        return [grads]
+    return [part for o, g in zip(optimizers, grads) for part in _gradient_parts(o, g)]
+
+
+def step_optimizers(optimizers, grads, opt_states, params, apply=None):
+    """Each part of ``params`` moved by its own optimizer: ``optimizers`` is one optimizer for the whole
+    tree, or a tuple of optimizers (or of such tuples) in the order of the fields of ``params``,
+    ``grads`` and ``opt_states``. Returns the new params and optimizer states, of their own types."""
+    if hasattr(optimizers, "step"):
+        return optimizers.step(grads, opt_states, params, apply)
+    moved = [step_optimizers(o, g, s, p, apply) for o, g, s, p in zip(optimizers, grads, opt_states, params)]
+    return type(params)(*(p for p, _ in moved)), type(opt_states)(*(s for _, s in moved))
+
+
+def make_update_step(loss_fn: Callable, optimizers, move_targets: Callable, critic_grads: Callable = lambda g: g.critic):
+    """``update_step(state, batch) -> (state, metrics)``, the same for every agent:
+
+    1. ``key, k = split(state.key)``; ``grads, metrics = grad(loss_fn)(online, target, batch, k)``
+       (``loss_fn`` returns the summed loss and its metrics; each network's gradient only reaches it);
+    2. every optimizer steps its part (:func:`step_optimizers`), unless a loss or gradient is not
+       finite (:func:`update_is_finite`: then nothing moves and ``metrics["update_ok"]`` is False);
+    3. ``target = move_targets(online, target, step + 1, ok)`` (Polyak, hard copies, or both);
+    4. the new state, with ``step + 1`` and the new key; ``grad_norm_critic`` from ``critic_grads(grads)``.
+    """
+
+    def update_step(state, batch):
+        online, target = state.params
+        key, k_loss = jax.random.split(state.key)
+        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch, k_loss)
+        ok = update_is_finite(metrics, *_gradient_parts(optimizers, grads))
+        online, opt_states = step_optimizers(optimizers, grads, state.opt_states, online, ok)
+        step = state.step + 1
+        target = move_targets(online, target, step, ok)
+        metrics["update_ok"] = ok
+        metrics["grad_norm_critic"] = optax.tree.norm(critic_grads(grads))
+        return state._replace(params=OnlineAndTarget(online, target), opt_states=opt_states, step=step, key=key), metrics
+
+    return update_step
+
+
 def validate_common(config) -> None:
     """The checks every agent config shares, for the fields it has: every float finite, widths and
     periods >= 1, ``*_updates`` >= 0, ``entropy_coef`` >= 0, gamma in [0, 1], tau in (0, 1], every

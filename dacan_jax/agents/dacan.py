@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from dacan_jax.agents import td
 from dacan_jax.agents.base import (
     Action,
     ActionSpec,
@@ -39,8 +40,8 @@ from dacan_jax.agents.base import (
     linear_schedule,
     make_agent,
     make_optimizer,
+    make_update_step,
     polyak,
-    update_is_finite,
     validate_augmentation,
     validate_common,
 )
@@ -137,14 +138,11 @@ class DacanState(NamedTuple):
 def critic_td_target(reward_t: jax.Array, terminated_t: jax.Array, q_next_target: jax.Array, gamma: float) -> jax.Array:
     """y_i = r_i + gamma (1 - terminal) max_{a_d} Q'(s_{i+1}, mu_c'(s_{i+1}), a_d). ``q_next_target``: (B, k)."""
     chex.assert_rank([reward_t, terminated_t, q_next_target], [1, 1, 2])
-    return reward_t + gamma * (1.0 - terminated_t) * jnp.max(q_next_target, axis=-1)
+    return td.bootstrapped_target(reward_t, terminated_t, jnp.max(q_next_target, axis=-1), gamma)
 
 
-def critic_loss(q_tm1: jax.Array, action_discrete_tm1: jax.Array, td_target: jax.Array) -> jax.Array:
-    """J_Q = mean_i (y_i - Q(s_i, a_c, a_d))^2, with ``q_tm1`` (B, k) at the taken continuous actions."""
-    chex.assert_rank([q_tm1, action_discrete_tm1, td_target], [2, 1, 1])
-    q_taken = jnp.take_along_axis(q_tm1, action_discrete_tm1[:, None], axis=-1)[:, 0]
-    return jnp.mean(jnp.square(jax.lax.stop_gradient(td_target) - q_taken))
+# J_Q = mean_i (y_i - Q(s_i, a_c, a_d))^2, with Q (B, k) at the taken continuous actions: DDQN's loss too.
+critic_loss = td.q_learning_loss
 
 
 def mixed_continuous_actions(online: jax.Array, target: jax.Array) -> jax.Array:
@@ -284,28 +282,14 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
     def init_noise(key: jax.Array):
         return noise.init(key, env_spec.num_continuous)
 
-    def update_step(state: DacanState, batch: Batch) -> tuple[DacanState, dict]:
-        online, target = state.params
-        key, k_augment = jax.random.split(state.key)
-        batch = augment_batch(config.augmentation, k_augment, batch)
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        ok = update_is_finite(metrics, grads.critic, grads.discrete_actor, grads.continuous_actors)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
-        discrete, discrete_os = discrete_opt.step(grads.discrete_actor, state.opt_states.discrete_actor, online.discrete_actor, ok)
-        continuous, continuous_os = continuous_opt.step(
-            grads.continuous_actors, state.opt_states.continuous_actors, online.continuous_actors, ok
-        )
-        online = HybridParams(critic, discrete, continuous)
-        target = polyak(online, target, config.tau, ok)  # all three target networks at once
-        metrics["update_ok"] = ok
-        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
-        new_state = DacanState(
-            OnlineAndTarget(online, target),
-            DacanOptStates(critic_os, discrete_os, continuous_os),
-            state.step + 1,
-            key,
-        )
-        return new_state, metrics
+    def augmented_loss(online: HybridParams, target: HybridParams, batch: Batch, key: jax.Array):
+        return loss_fn(online, target, augment_batch(config.augmentation, key, batch))
+
+    update_step = make_update_step(
+        augmented_loss,
+        HybridParams(critic_opt, discrete_opt, continuous_opt),  # one Adam per network
+        lambda online, target, step, ok: polyak(online, target, config.tau, ok),  # all three targets at once
+    )
 
     def act(state: DacanState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         online = state.params.online

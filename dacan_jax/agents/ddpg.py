@@ -24,18 +24,20 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from dacan_jax.agents import td
 from dacan_jax.agents.action_maps import ButtonMapping
 from dacan_jax.agents.base import (
     Action,
     ActionSpec,
     Agent,
     OnlineAndTarget,
+    Stacked,
     bootstrap_discount,
     explore_continuous,
     make_agent,
     make_optimizer,
+    make_update_step,
     polyak,
-    update_is_finite,
     validate_common,
 )
 from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams
@@ -88,16 +90,13 @@ class DdpgState(NamedTuple):
 # -- the losses (shared with MADDPG and NNC) ----------------------------------------------------------
 
 
-def ddpg_td_target(reward: jax.Array, terminated: jax.Array, q_next_target: jax.Array, gamma: float) -> jax.Array:
+def ddpg_td_target(reward: jax.Array, terminated: jax.Array, q_next_target: jax.Array, gamma) -> jax.Array:
     """y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, mu'(s_{i+1})); all (B,)."""
     chex.assert_rank([reward, terminated, q_next_target], 1)
-    return reward + gamma * (1.0 - terminated) * q_next_target
+    return td.bootstrapped_target(reward, terminated, q_next_target, gamma)
 
 
-def squared_td_loss(q: jax.Array, td_target: jax.Array) -> jax.Array:
-    """J_Q = mean_i (y_i - Q(s_i, a_i))^2; the target is not differentiated."""
-    chex.assert_equal_shape([q, td_target])
-    return jnp.mean(jnp.square(jax.lax.stop_gradient(td_target) - q))
+squared_td_loss = td.squared_td_error  # J_Q = mean_i (y_i - Q(s_i, a_i))^2
 
 
 def deterministic_policy_loss(q_at_policy: jax.Array) -> jax.Array:
@@ -159,7 +158,7 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
 
     # m independent pairs: mapped over the stacked params and the action columns, batch shared.
     # Each pair's loss depends only on its own params, so the gradient of the sum is per pair.
-    def loss_fn(online, target, batch: Batch):
+    def loss_fn(online, target, batch: Batch, key: jax.Array):
         losses, metrics = map_stacked(pair_loss, (online, target), (batch.action_continuous.T,), (batch,),
                                       config.stacked_apply)
         return jnp.sum(losses), jax.tree.map(jnp.mean, metrics)
@@ -173,21 +172,10 @@ def make_ddpg(env_spec: EnvSpec, config: DdpgConfig = DdpgConfig()) -> Agent:
     def init_noise(key: jax.Array):
         return noise.init(key, m)
 
-    def update_step(state: DdpgState, batch: Batch) -> tuple[DdpgState, dict]:
-        online, target = state.params
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        # One optimizer per network (vmapped), so gradient clipping is per network too.
-        ok = update_is_finite(metrics, grads)  # any pair's non-finite update skips all of them
-        step = jax.vmap(critic_opt.step, in_axes=(0, 0, 0, None))
-        critic, critic_os = step(grads.critic, state.opt_states.critic, online.critic, ok)
-        actors, actor_os = jax.vmap(actor_opt.step, in_axes=(0, 0, 0, None))(grads.actors, state.opt_states.actors,
-                                                                             online.actors, ok)
-        online = ActorCriticParams(critic, actors)
-        target = polyak(online, target, config.tau, ok)
-        metrics["update_ok"] = ok
-        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
-        key, _ = jax.random.split(state.key)
-        return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics
+    # One optimizer per network of every pair (vmapped), so gradient clipping is per network too; any
+    # pair's non-finite update skips all of them.
+    update_step = make_update_step(loss_fn, ActorCriticParams(Stacked(critic_opt), Stacked(actor_opt)),
+                                   lambda online, target, step, ok: polyak(online, target, config.tau, ok))
 
     def policy(online: ActorCriticParams, obs: jax.Array) -> jax.Array:
         """(m,) every pair's mu_j(s)."""

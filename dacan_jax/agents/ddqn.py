@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from dacan_jax.agents import td
 from dacan_jax.agents.action_maps import TurnTable
 from dacan_jax.agents.base import (
     Action,
@@ -29,7 +30,7 @@ from dacan_jax.agents.base import (
     bootstrap_discount,
     make_agent,
     make_optimizer,
-    update_is_finite,
+    make_update_step,
     validate_common,
 )
 from dacan_jax.networks import QNetwork
@@ -66,7 +67,7 @@ class DdqnConfig:
 
 class DdqnState(NamedTuple):
     params: OnlineAndTarget  # OnlineAndTarget[QNetwork params]
-    opt_state: optax.OptState
+    opt_states: optax.OptState  # the Q network's Adam
     step: jax.Array  # () int32, updates done
     key: jax.Array
 
@@ -78,16 +79,10 @@ def double_q_target(reward: jax.Array, terminated: jax.Array, q_next_online: jax
                     gamma: float) -> jax.Array:
     """y_i = r_i + gamma (1 - terminal_i) Q'(s_{i+1}, argmax_a Q(s_{i+1}, a)); Q values (B, K)."""
     chex.assert_rank([reward, terminated, q_next_online, q_next_target], [1, 1, 2, 2])
-    best = jnp.argmax(q_next_online, axis=-1)
-    evaluated = jnp.take_along_axis(q_next_target, best[:, None], axis=-1)[:, 0]
-    return reward + gamma * (1.0 - terminated) * evaluated
+    return td.bootstrapped_target(reward, terminated, td.taken(q_next_target, jnp.argmax(q_next_online, axis=-1)), gamma)
 
 
-def q_learning_loss(q: jax.Array, action: jax.Array, target: jax.Array) -> jax.Array:
-    """J = mean_i (y_i - Q(s_i, a_i))^2 with ``q`` (B, K); the target is not differentiated."""
-    chex.assert_rank([q, action, target], [2, 1, 1])
-    q_taken = jnp.take_along_axis(q, action[:, None], axis=-1)[:, 0]
-    return jnp.mean(jnp.square(jax.lax.stop_gradient(target) - q_taken))
+q_learning_loss = td.q_learning_loss  # J = mean_i (y_i - Q(s_i, a_i))^2
 
 
 def linear_epsilon(step: jax.Array, start: float, end: float, decay_steps: int) -> jax.Array:
@@ -117,28 +112,25 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
         return DdqnState(OnlineAndTarget(online, jax.tree.map(jnp.copy, online)), optimizer.init(online),
                          jnp.zeros((), jnp.int32), k_state)
 
-    def loss_fn(online, target, batch: Batch):
+    def loss_fn(online, target, batch: Batch, key: jax.Array):
         q = network.apply(online, batch.obs)
         # One pass of each network over s_{i+1}: the online one to choose, the target one to evaluate.
         q_next_online = jax.lax.stop_gradient(network.apply(online, batch.next_obs))
         q_next_target = network.apply(target, batch.next_obs)
         y = double_q_target(batch.reward, batch.terminated, q_next_online, q_next_target, bootstrap_discount(batch, config.gamma))
         loss = q_learning_loss(q, batch.action_discrete, y)
-        q_taken = jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
-        return loss, {"critic_loss": loss, "q_mean": jnp.mean(q_taken), "td_target_mean": jnp.mean(y)}
+        return loss, {"critic_loss": loss, "q_mean": jnp.mean(td.taken(q, batch.action_discrete)), "td_target_mean": jnp.mean(y)}
+
+    learn = make_update_step(
+        loss_fn, optimizer,
+        lambda online, target, step, ok: optax.periodic_update(online, target, step, config.target_update_period),  # hard copy every N
+        critic_grads=lambda grads: grads,
+    )
 
     def update_step(state: DdqnState, batch: Batch) -> tuple[DdqnState, dict]:
-        online, target = state.params
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        ok = update_is_finite(metrics, grads)
-        online, opt_state = optimizer.step(grads, state.opt_state, online, ok)
-        metrics["update_ok"] = ok
-        step = state.step + 1
-        target = optax.periodic_update(online, target, step, config.target_update_period)  # hard copy every N
-        metrics["grad_norm_critic"] = optax.tree.norm(grads)
-        metrics["epsilon"] = linear_epsilon(step, config.epsilon_start, config.epsilon_end, config.epsilon_decay_updates)
-        key, _ = jax.random.split(state.key)
-        return DdqnState(OnlineAndTarget(online, target), opt_state, step, key), metrics
+        state, metrics = learn(state, batch)
+        metrics["epsilon"] = linear_epsilon(state.step, config.epsilon_start, config.epsilon_end, config.epsilon_decay_updates)
+        return state, metrics
 
     def act(state: DdqnState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         q = network.apply(state.params.online, obs[None])[0]

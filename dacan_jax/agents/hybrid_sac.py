@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from dacan_jax.agents import td
 from dacan_jax.agents.base import (
     Action,
     ActionSpec,
@@ -41,8 +42,8 @@ from dacan_jax.agents.base import (
     entropy,
     make_agent,
     make_optimizer,
+    make_update_step,
     polyak,
-    update_is_finite,
     validate_common,
 )
 from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
@@ -167,14 +168,14 @@ def soft_target(reward, terminated, probs_next, log_probs_next, q_next_min, log_
     chex.assert_equal_shape([probs_next, log_probs_next, q_next_min])
     chex.assert_equal_shape([reward, terminated, log_prob_c_next])
     soft_value = jnp.sum(probs_next * (q_next_min - alpha_d * log_probs_next), axis=-1) - alpha_c * log_prob_c_next
-    return reward + gamma * (1.0 - terminated) * soft_value
+    return td.bootstrapped_target(reward, terminated, soft_value, gamma)
 
 
 def twin_critic_loss(q_twin: jax.Array, action_discrete: jax.Array, td_target: jax.Array) -> jax.Array:
     """sum_j mean_i (Q_j(s_i, a_c)[a_d] - y_i)^2; ``q_twin`` (2, B, k), the target not differentiated."""
     chex.assert_rank(q_twin, 3)
-    taken = jnp.take_along_axis(q_twin, action_discrete[None, :, None], axis=-1)[..., 0]  # (2, B)
-    return jnp.sum(jnp.mean(jnp.square(taken - jax.lax.stop_gradient(td_target)[None]), axis=-1))
+    q_taken = td.taken(q_twin, action_discrete)  # (2, B)
+    return jnp.sum(jax.vmap(td.squared_td_error, in_axes=(0, None))(q_taken, td_target))
 
 
 def discrete_policy_loss(logits: jax.Array, q_min: jax.Array, alpha_d: jax.Array) -> jax.Array:
@@ -207,7 +208,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
     policy = HybridPolicy(k, n)
     critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
     policy_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
-    alpha_opt = optax.adam(config.alpha_learning_rate)
+    alpha_opt = make_optimizer(config.alpha_learning_rate, None)  # the temperatures: not clipped
     target_entropy_d = config.target_entropy_discrete_ratio * math.log(k)
     target_entropy_c = config.target_entropy_continuous_per_dim * n
 
@@ -270,24 +271,10 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
                    "entropy_continuous": entropy_c, "alpha_discrete": alpha[0], "alpha_continuous": alpha[1]}
         return total, metrics
 
-    def update_step(state: HybridSacState, batch: Batch) -> tuple[HybridSacState, dict]:
-        online, target_critic = state.params
-        key, k_loss = jax.random.split(state.key)
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target_critic, batch, k_loss)
-        ok = update_is_finite(metrics, grads.critic, grads.policy, grads.log_alpha)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
-        policy, policy_os = policy_opt.step(grads.policy, state.opt_states.policy, online.policy, ok)
-        alpha_updates, alpha_os = alpha_opt.update(grads.log_alpha, state.opt_states.log_alpha, online.log_alpha)
-        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old)  # two scalars
-        log_alpha = keep(optax.apply_updates(online.log_alpha, alpha_updates), online.log_alpha)
-        alpha_os = keep(alpha_os, state.opt_states.log_alpha)
-        online = HybridSacParams(critic, policy, log_alpha)
-        target_critic = polyak(online.critic, target_critic, config.tau, ok)
-        metrics["update_ok"] = ok
-        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
-        new_state = HybridSacState(OnlineAndTarget(online, target_critic),
-                                   HybridSacOptStates(critic_os, policy_os, alpha_os), state.step + 1, key)
-        return new_state, metrics
+    update_step = make_update_step(
+        loss_fn, HybridSacParams(critic_opt, policy_opt, alpha_opt),
+        lambda online, target_critic, step, ok: polyak(online.critic, target_critic, config.tau, ok),  # critics only
+    )
 
     def act(state: HybridSacState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         online = state.params.online

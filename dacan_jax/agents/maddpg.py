@@ -18,19 +18,19 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from dacan_jax.agents.base import (
     Action,
     ActionSpec,
     Agent,
     OnlineAndTarget,
+    Stacked,
     bootstrap_discount,
     explore_continuous,
     make_agent,
     make_optimizer,
+    make_update_step,
     polyak,
-    update_is_finite,
 )
 from dacan_jax.agents.dacan import mixed_continuous_actions
 from dacan_jax.agents.ddpg import (
@@ -95,20 +95,10 @@ def make_maddpg(env_spec: EnvSpec, config: MaddpgConfig = MaddpgConfig()) -> Age
     def init_noise(key: jax.Array):
         return noise.init(key, m)
 
-    def update_step(state: MaddpgState, batch: Batch) -> tuple[MaddpgState, dict]:
-        online, target = state.params
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        ok = update_is_finite(metrics, grads.critic, grads.actors)
-        critic, critic_os = critic_opt.step(grads.critic, state.opt_states.critic, online.critic, ok)
-        # One optimizer per actor (vmapped), so each actor's gradient is clipped on its own.
-        actors, actor_os = jax.vmap(actor_opt.step, in_axes=(0, 0, 0, None))(grads.actors, state.opt_states.actors,
-                                                                             online.actors, ok)
-        online = ActorCriticParams(critic, actors)
-        target = polyak(online, target, config.tau, ok)
-        metrics["update_ok"] = ok
-        metrics["grad_norm_critic"] = optax.tree.norm(grads.critic)
-        key, _ = jax.random.split(state.key)
-        return DdpgState(OnlineAndTarget(online, target), ActorCriticOptStates(critic_os, actor_os), state.step + 1, key), metrics
+    # One optimizer per actor (vmapped), so each actor's gradient is clipped on its own.
+    update_step = make_update_step(lambda online, target, batch, key: loss_fn(online, target, batch),
+                                   ActorCriticParams(critic_opt, Stacked(actor_opt)),
+                                   lambda online, target, step, ok: polyak(online, target, config.tau, ok))
 
     def act(state: MaddpgState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         online = state.params.online

@@ -30,8 +30,8 @@ from dacan_jax.agents.base import (
     explore_continuous,
     make_agent,
     make_optimizer,
+    make_update_step,
     polyak,
-    update_is_finite,
 )
 from dacan_jax.agents.ddpg import ActorCriticOptStates, actor_critic_losses
 from dacan_jax.agents.ddqn import (
@@ -133,25 +133,18 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
     def init_noise(key: jax.Array):
         return noise.init(key, env_spec.num_continuous)
 
+    def move_targets(online: NncParams, target: NncParams, step, ok) -> NncParams:  # DDQN's hard copy, DDPG's Polyak
+        return NncParams(optax.periodic_update(online.q, target.q, step, config.target_update_period),
+                         polyak(online.actor_critic, target.actor_critic, config.tau, ok))
+
+    learn = make_update_step(lambda online, target, batch, key: loss_fn(online, target, batch),
+                             NncParams(q_opt, ActorCriticParams(critic_opt, actor_opt)), move_targets,
+                             critic_grads=lambda grads: grads.actor_critic.critic)
+
     def update_step(state: NncState, batch: Batch) -> tuple[NncState, dict]:
-        online, target = state.params
-        grads, metrics = jax.grad(loss_fn, has_aux=True)(online, target, batch)
-        ok = update_is_finite(metrics, grads.q, grads.actor_critic.critic, grads.actor_critic.actors)
-        q, q_os = q_opt.step(grads.q, state.opt_states.q, online.q, ok)
-        ac_os = state.opt_states.actor_critic
-        critic, critic_os = critic_opt.step(grads.actor_critic.critic, ac_os.critic, online.actor_critic.critic, ok)
-        actors, actor_os = actor_opt.step(grads.actor_critic.actors, ac_os.actors, online.actor_critic.actors, ok)
-        online = NncParams(q, ActorCriticParams(critic, actors))
-        step = state.step + 1
-        target = NncParams(optax.periodic_update(online.q, target.q, step, config.target_update_period),
-                           polyak(online.actor_critic, target.actor_critic, config.tau, ok))
-        metrics["update_ok"] = ok
-        metrics["epsilon"] = epsilon(step)
-        metrics["grad_norm_critic"] = optax.tree.norm(grads.actor_critic.critic)
-        key, _ = jax.random.split(state.key)
-        new_state = NncState(OnlineAndTarget(online, target), NncOptStates(q_os, ActorCriticOptStates(critic_os, actor_os)),
-                             step, key)
-        return new_state, metrics
+        state, metrics = learn(state, batch)
+        metrics["epsilon"] = epsilon(state.step)
+        return state, metrics
 
     def act(state: NncState, obs: jax.Array, noise_state, key: jax.Array, explore) -> tuple[Action, object]:
         online = state.params.online
