@@ -22,56 +22,55 @@ from dacan_jax.envs import DoomEnvConfig
 from dacan_jax.noise import NoiseConfig
 
 
-@dataclass
-class EnvConf:
-    scenario: str = "defend_the_center"
-    discrete_actions: Optional[List[str]] = None
-    num_continuous: int = 1
-    max_turn_degrees: float = 10.0
-    max_look_degrees: float = 10.0
-    frame_skip: int = 4
-    frame_stack: int = 4
-    frame_height: int = 80
-    frame_width: int = 80
-    screen_resolution: str = "RES_160X120"  # the engine's; frames are resized to frame_height x frame_width
-    episode_timeout: Optional[int] = None
-    discretised_turns: Optional[List[float]] = None  # DDQN's turn offsets in degrees (deadly_corridor: 6)
-    discretised_turn_step: Optional[float] = None  # or every multiple of this step (defend_the_center: 0.1)
-    turn_combine: str = "union"
-    num_envs: int = 1  # engines stepped together, one batched act per step (threads)
-    render_hud: bool = False  # the status bar (health, ammo) in the frames
-    rgb: bool = False  # RGB frames (3 channels each) instead of grey
-    # Rewards are multiplied by this before they reach the replay buffer; returns are reported raw.
-    reward_scale: float = 1.0
+def omegaconf_type(hint):
+    """A library field's type as OmegaConf takes it: ``X | None`` -> Optional[X], ``tuple[X, ...]`` -> List[X]."""
+    args = typing.get_args(hint)
+    if type(None) in args:
+        return Optional[omegaconf_type(next(a for a in args if a is not type(None)))]
+    if typing.get_origin(hint) is tuple:
+        return List[args[0]]
+    return hint
 
 
-@dataclass
-class NoiseConf:
-    kind: str = "simplex"
-    scale: float = 0.2
-    simplex_frequency: float = 0.1
-    ou_theta: float = 0.15
-    ou_dt: float = 1.0
-
-
-def agent_schema(name: str, library_config: type) -> type:
-    """The structured config of agent ``name``: its library config's fields (``DacanConfig``, ...),
-    typed for OmegaConf, plus ``name``. Generated, so the CLI and the library cannot drift apart."""
-    hints = typing.get_type_hints(library_config)
-    fields = [("name", str, field(default=name))]
-    for f in dataclasses.fields(library_config):
-        hint = hints[f.name]
-        args = typing.get_args(hint)
-        if hint is NoiseConfig:
-            fields.append((f.name, NoiseConf, field(default_factory=NoiseConf)))
+def structured(name: str, instance, skip: tuple[str, ...] = (), extra: tuple = ()) -> type:
+    """The structured config of a library dataclass, with ``instance``'s values as its defaults: the
+    library holds every value once, and the YAML files name only what differs (an experiment's scenario)."""
+    hints = typing.get_type_hints(type(instance))
+    fields = list(extra)
+    for f in dataclasses.fields(instance):
+        if f.name in skip:
             continue
-        if type(None) in args:  # ``float | None`` -> Optional[float]
-            hint = Optional[next(a for a in args if a is not type(None))]
-        fields.append((f.name, hint, field(default=f.default)))
-    return dataclasses.make_dataclass(f"{library_config.__name__[:-len('Config')]}Conf", fields)
+        value = getattr(instance, f.name)
+        if dataclasses.is_dataclass(value):  # a nested library config (the noise): its own schema
+            schema = structured(f"{name}_{f.name}", value)
+            fields.append((f.name, schema, field(default_factory=schema)))
+        elif isinstance(value, tuple):
+            fields.append((f.name, omegaconf_type(hints[f.name]), field(default_factory=lambda v=value: list(v))))
+        else:
+            fields.append((f.name, omegaconf_type(hints[f.name]), field(default=value)))
+    return dataclasses.make_dataclass(name, fields)
 
 
-AGENT_SCHEMAS = {name: agent_schema(name, config_cls) for name, (_, config_cls) in REGISTRY.items()}
+NoiseConf = structured("NoiseConf", NoiseConfig())
+# The environment's fields but its seed (the run's root seed gives it), and the trainer's own two.
+EnvConf = structured("EnvConf", DoomEnvConfig(), skip=("seed",), extra=(
+    ("num_envs", int, field(default=1)),  # engines stepped together, one batched act per step (threads)
+    ("reward_scale", float, field(default=1.0)),  # rewards times this enter the replay buffer; returns are reported raw
+))
+
+
+def agent_schema(name: str, config, schema_name: str) -> type:
+    """The structured config of agent ``name`` with ``config``'s values as defaults (``DacanConfig()``,
+    or ``DacanConfig.paper()`` for the ``_paper`` preset), plus ``name``. Generated from the library's
+    dataclasses, so that the command line and the library cannot drift apart."""
+    return structured(schema_name, config, extra=(("name", str, field(default=name)),))
+
+
+# agent/<name>.yaml is ``<name>_schema`` (the library's defaults), agent/<name>_paper.yaml is
+# ``<name>_paper_schema`` (its ``paper()``): the presets live in the agents' modules, once.
+AGENT_SCHEMAS = {f"{name}{suffix}": agent_schema(name, preset(), f"{name.title().replace('_', '')}{suffix.title()}Conf")
+                 for name, (_, config_cls) in REGISTRY.items()
+                 for suffix, preset in (("", config_cls), ("_paper", config_cls.paper))}
 AgentConf = AGENT_SCHEMAS["dacan"]
 
 
@@ -80,7 +79,7 @@ class TrainConf:
     total_steps: int = 100_000
     learning_starts: int = 5_000
     train_freq: int = 4
-    batch_size: int = 32
+    batch_size: int = 32  # section 10
     log_every_updates: int = 250
     overlap: bool = False  # act on parameters one update old while the newest update runs
     # Updates with a non-finite loss or gradient are not applied; this many in a row stop the run.
@@ -89,7 +88,7 @@ class TrainConf:
 
 @dataclass
 class BufferConf:
-    capacity: int = 100_000
+    capacity: int = 100_000  # section 10: experience replay max size
 
 
 @dataclass
@@ -157,7 +156,7 @@ def to_agent_config(agent):
             continue
         value = getattr(agent, f.name)
         if f.name == "noise":
-            value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConf)})
+            value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConfig)})
         values[f.name] = value
     return config_cls(**values)
 

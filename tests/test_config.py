@@ -55,3 +55,22 @@ def test_a_run_saved_before_the_critic_options_keeps_its_critic():
         del saved[name]
     config = config_lib.to_agent_config(OmegaConf.create(saved))
     assert (config.n_step, config.critic_trunk, config.critic_heads) == (1, 0, 1)
+
+
+def test_every_preset_is_its_library_config():
+    """agent/<name>.yaml is the library's default config and agent/<name>_paper.yaml its ``paper()``:
+    the values live in the agents' modules only."""
+    import hydra
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.agents import REGISTRY
+
+    config_lib.register()
+    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        for name, (_, config_cls) in REGISTRY.items():
+            for preset, expected in ((name, config_cls()), (f"{name}_paper", config_cls.paper())):
+                cfg = hydra.compose("config", overrides=[f"agent={preset}"])
+                assert cfg.agent.name == name
+                assert config_lib.to_agent_config(cfg.agent) == expected, preset
+    for path in (CONF_DIR / "agent").glob("*.yaml"):  # no value restated
+        assert [line for line in path.read_text().splitlines() if line and not line.startswith(("#", "defaults:", "  - "))] == []

@@ -1,13 +1,6 @@
 # DDQN exactly as section 10 gives it (no gradient clipping).
+# Every value is the library's (DdqnConfig.paper() in dacan_jax/agents/ddqn.py); override
+# any on the command line (agent.tau=0.01).
 defaults:
-  - ddqn_schema
+  - ddqn_paper_schema
   - _self_
-name: ddqn
-gamma: 0.99
-learning_rate: 2.5e-4
-max_grad_norm: null
-target_update_period: 1000
-epsilon_start: 1.0
-epsilon_end: 0.1
-epsilon_decay_updates: 12500  # paper: not given
-n_step: 1

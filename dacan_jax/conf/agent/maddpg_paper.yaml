@@ -1,15 +1,6 @@
 # MADDPG exactly as section 10 gives it (tau 0.001, simplex noise, no clipping).
+# Every value is the library's (MaddpgConfig.paper() in dacan_jax/agents/maddpg.py); override
+# any on the command line (agent.tau=0.01).
 defaults:
-  - maddpg_schema
+  - maddpg_paper_schema
   - _self_
-name: maddpg
-gamma: 0.99
-tau: 0.001
-critic_learning_rate: 2.5e-4
-actor_learning_rate: 2.5e-4
-max_grad_norm: null
-shared_torso: true
-noise:
-  kind: simplex
-  scale: 0.2
-n_step: 1

@@ -3,16 +3,6 @@
 env:
   scenario: deadly_corridor
   discrete_actions: [NoOp, Shoot, WalkAndShoot, Walk]
-  max_turn_degrees: 10.0
   # DDQN's turns (section 6): offsets {-8, -4, -2, 2, 4, 8} degrees, each with NoOp (union: 4 + 6 actions)
   discretised_turns: [-8, -4, -2, 2, 4, 8]
-  turn_combine: union
-  frame_skip: 4
-  frame_stack: 4
-  frame_height: 80
-  frame_width: 80
   render_hud: true  # the scenario's status bar (health, ammo) in the frames; the paper: not said
-buffer:
-  capacity: 100000
-train:
-  batch_size: 32
