@@ -365,7 +365,8 @@ def main(signals=None) -> int:
                 if on_ray and not any("hydra.launcher.ray.remote.max_calls" in a for a in argv):
                     argv = argv + ["+hydra.launcher.ray.remote.max_calls=1"]  # a fresh worker process per job: JAX starts fresh
                 how = "in parallel on Ray" if on_ray else "one after another"
-                print(f"multirun: {jobs} jobs, {how}, under {MULTIRUN_DIR}/", flush=True)
+                sweep_dir = next((a.split("=", 1)[1] for a in argv if a.startswith("hydra.sweep.dir=")), MULTIRUN_DIR)
+                print(f"multirun: {jobs} jobs, {how}, under {sweep_dir.rstrip('/')}/", flush=True)
             else:
                 check_composition(argv)
         except UsageError as error:

@@ -24,7 +24,7 @@ def test_a_grid_runs_every_job_and_a_rerun_skips_finished_and_resumes_unfinished
     sweep = tmp_path / "multirun"
     result = multirun("seed=0,1", *TINY, f"hydra.sweep.dir={sweep}")
     assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.splitlines()[0] == "multirun: 2 jobs, one after another, under runs/multirun/"
+    assert result.stdout.splitlines()[0] == f"multirun: 2 jobs, one after another, under {sweep}/"
     runs = sorted(p for p in sweep.iterdir() if p.is_dir())
     names = ("buffer.capacity=1500,checkpoint.every_steps=100,seed={},train.batch_size=16,train.learning_starts=64,"
              "train.log_every_updates=10")
@@ -61,6 +61,6 @@ def test_a_grid_on_a_local_ray_cluster(tmp_path):
     result = multirun("hydra/launcher=ray", "+hydra.launcher.ray.remote.num_cpus=1", "seed=0,1", *TINY,
                       f"hydra.sweep.dir={sweep}", timeout=900)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.splitlines()[0] == "multirun: 2 jobs, in parallel on Ray, under runs/multirun/"
+    assert result.stdout.splitlines()[0] == f"multirun: 2 jobs, in parallel on Ray, under {sweep}/"
     runs = sorted(p for p in sweep.iterdir() if p.is_dir())
     assert len(runs) == 2 and all(checkpoint_steps(p) == [100, 150] for p in runs)
