@@ -34,7 +34,7 @@ xavier = nn.initializers.xavier_uniform()
 
 def linear(x: jax.Array, weight: jax.Array) -> jax.Array:
     """x W^T for a weight stored (outputs, inputs). One row (an act) as W x, the matrix-vector product
-    XLA's CPU emitter wants: written as x W^T it first copies W transposed (4.0 against 0.84 ms an act)."""
+    XLA's CPU emitter wants: written as x W^T it first copies W transposed."""
     if x.ndim == 2 and x.shape[0] == 1:
         return (weight @ x[0])[None]
     return x @ weight.T
@@ -45,9 +45,7 @@ class Dense(nn.Module):
 
     The numbers are flax's ``nn.Dense`` with kernel W^T, initialised alike (Xavier-uniform over
     (inputs, features), then transposed). Stored this way for speed alone: at batch 32, XLA's CPU
-    matmul reads a weight whose contracted axis is contiguous faster. With the actor-to-critic layer
-    stored alike, DACAN's ``update_step`` takes 0.91-0.93x the time it takes in flax's layout, DDQN's
-    0.94-0.95x (README, Speed and memory)."""
+    matmul reads a weight whose contracted axis is contiguous faster (docs/performance.md)."""
 
     features: int
 

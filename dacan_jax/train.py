@@ -193,8 +193,7 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     envs = None
     try:
         envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=streams.engine_seed(i))), num_envs)
-        # Compiled as one program: the same bits as op-by-op init (tested), 3.5 s less startup
-        # (an 8-step run 9.1-9.9 s against 12.2-13.9, three runs each, alternating).
+        # Compiled as one program: the same bits as op-by-op init (tested), seconds less startup.
         state = jax.jit(agent.init)(streams.init_key())
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:

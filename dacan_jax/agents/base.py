@@ -96,7 +96,7 @@ class Adam:
     optax's. ``step`` returns what that chain's ``update`` followed by ``optax.apply_updates`` returns
     (equal within float rounding, tested), written as one function per parameter array: XLA then emits
     one elementwise loop per array where the chain gives it one per stage (clip, mu, nu, update, apply),
-    and the optimizer is memory-bound on CPU (README, Speed and memory).
+    and the optimizer is memory-bound on CPU (docs/performance.md).
     """
 
     learning_rate: float
@@ -311,7 +311,7 @@ def augment_batch(name: str, key: jax.Array, batch):
 # XLA:CPU gives dots, convolutions, reductions and elementwise ops to YNNPACK by default. On these
 # networks at batch 32 its convolutions run at 0.4-0.6x the speed of XLA's own (Eigen) ones and its
 # elementwise fusions are slower than XLA's loops, while its dots and reductions are the faster ones;
-# so the agents' functions give YNNPACK the dots and the reductions only (README, Speed and memory).
+# so the agents' functions give YNNPACK the dots and the reductions only (docs/performance.md).
 XLA_CPU_OPTIONS = {
     "xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT,LIBRARY_FUSION_TYPE_REDUCE",
 }

@@ -349,7 +349,7 @@ class HybridDoomEnv(gym.Env):
         continuous = np.asarray(continuous, dtype=np.float64)
         if continuous.shape != (self.num_continuous,):
             raise ValueError(f"continuous action has shape {continuous.shape}; expected ({self.num_continuous},)")
-        # Checked as Python floats: NumPy's calls on an array this small cost 10 us a step, these 2.
+        # Checked as Python floats: NumPy's per-call overhead dominates on an array this small.
         values = continuous.tolist()
         if not all(map(math.isfinite, values)):
             raise ValueError(f"continuous action {values} is not finite")
