@@ -81,7 +81,7 @@ class ActorToCritic(nn.Module):
     width: int
     num_features: int
     num_actions: int
-    # Several critics' layers side by side (Hybrid SAC's twins): ``copies`` blocks of ``width`` units
+    # Several critics' layers side by side (``Critic.heads``): ``copies`` blocks of ``width`` units
     # (rows of the weights), each initialised as a layer of its own; one matmul computes them all.
     copies: int = 1
 
@@ -106,15 +106,26 @@ class ActorToCritic(nn.Module):
 
 
 class Critic(nn.Module):
+    """The paper's critic: the base network, the actor-to-critic layer over [features, a_c], one Q per
+    discrete action: (B, k). ``heads = H > 1`` (Hybrid SAC's twins): H such heads on one base network,
+    (H, B, k), their actor-to-critic layers stored side by side as one layer of H blocks of rows (one
+    matmul computes them all; vmapped heads were slower) and their Q layers stacked."""
+
     num_discrete: int
     num_actions: int  # the continuous actions it scores
     torso_features: int = 1568
     actor_to_critic: int = 1568
+    heads: int = 1
 
     def setup(self):
         self.torso = BaseNetwork(self.torso_features)
-        self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions)
-        self.q_layer = Dense(self.num_discrete)
+        self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions, copies=self.heads)
+        if self.heads == 1:
+            self.q_layer = Dense(self.num_discrete)
+        else:
+            self.q_kernel = self.param("q_kernel", lambda key: jnp.stack(
+                [xavier(k, (self.actor_to_critic, self.num_discrete)) for k in jax.random.split(key, self.heads)]))
+            self.q_bias = self.param("q_bias", nn.initializers.zeros_init(), (self.heads, self.num_discrete))
 
     def features(self, obs: jax.Array) -> jax.Array:
         return self.torso(obs)
@@ -123,7 +134,11 @@ class Critic(nn.Module):
         return self.actor_to_critic_layer.project(features)
 
     def q_from_projection(self, projected: jax.Array, continuous_actions: jax.Array) -> jax.Array:
-        return self.q_layer(self.actor_to_critic_layer(projected, continuous_actions))  # one Q per discrete action
+        hidden = self.actor_to_critic_layer(projected, continuous_actions)
+        if self.heads == 1:
+            return self.q_layer(hidden)  # one Q per discrete action
+        hidden = hidden.reshape(*hidden.shape[:-1], self.heads, self.actor_to_critic)  # head j's units in block j
+        return jnp.einsum("...jh,jhk->j...k", hidden, self.q_kernel) + self.q_bias[:, None, :]
 
     def q_from_features(self, features: jax.Array, continuous_actions: jax.Array) -> jax.Array:
         return self.q_from_projection(self.project(features), continuous_actions)

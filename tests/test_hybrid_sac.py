@@ -50,11 +50,12 @@ def test_twin_critic_loss_sums_both_critics_at_the_taken_action():
 
 
 def test_twin_heads_side_by_side_equal_two_separate_heads():
-    """TwinCritic stores both heads' actor-to-critic layers as one (2 x width, features + n) weight;
-    head j is relu([f, a] W_j^T + b_j) @ Q_j + q_j with W_j, b_j its block of rows."""
-    from dacan_jax.agents.hybrid_sac import TwinCritic
+    """Hybrid SAC's twin critic, ``networks.Critic(heads=2)``, stores both heads' actor-to-critic layers as
+    one (2 x width, features + n) weight; head j is relu([f, a] W_j^T + b_j) @ Q_j + q_j with W_j, b_j its
+    block of rows."""
+    from dacan_jax.networks import Critic as TwinCritic
 
-    critic = TwinCritic(num_discrete=3, num_actions=2, torso_features=16, actor_to_critic=8)
+    critic = TwinCritic(num_discrete=3, num_actions=2, torso_features=16, actor_to_critic=8, heads=2)
     obs = jax.random.randint(jax.random.key(0), (4, *OBS_SHAPE), 0, 256).astype(jnp.uint8)
     actions = jax.random.uniform(jax.random.key(1), (4, 2), minval=-1, maxval=1)
     params = critic.init(jax.random.key(2), obs, actions)

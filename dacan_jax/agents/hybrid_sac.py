@@ -46,7 +46,7 @@ from dacan_jax.agents.base import (
     polyak,
     validate_common,
 )
-from dacan_jax.networks import ActorToCritic, BaseNetwork, Dense, xavier
+from dacan_jax.networks import Critic, Dense
 from dacan_jax.types import Batch, EnvSpec
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -83,39 +83,6 @@ class HybridSacConfig:
 
 
 # -- networks -----------------------------------------------------------------------------------------
-
-
-class TwinCritic(nn.Module):
-    """One base network and two Q heads, each DACAN's critic head (the "actor to critic" layer over
-    [features, a_c], then one Q per discrete action): (2, B, k). The two heads' actor-to-critic layers
-    are stored stacked, one (2 x width, features + n) weight, so one matmul computes both and the
-    state's half (``project``) is shared by every set of actions scored in a state."""
-
-    num_discrete: int
-    num_actions: int
-    torso_features: int = 1568
-    actor_to_critic: int = 1568
-
-    def setup(self):
-        self.torso = BaseNetwork(self.torso_features)
-        self.actor_to_critic_layer = ActorToCritic(self.actor_to_critic, self.torso_features, self.num_actions, copies=2)
-        self.q_kernel = self.param(
-            "q_kernel", lambda key: jnp.stack([xavier(k, (self.actor_to_critic, self.num_discrete)) for k in jax.random.split(key)]))
-        self.q_bias = self.param("q_bias", nn.initializers.zeros_init(), (2, self.num_discrete))
-
-    def features(self, obs: jax.Array) -> jax.Array:
-        return self.torso(obs)
-
-    def project(self, features: jax.Array) -> jax.Array:
-        return self.actor_to_critic_layer.project(features)
-
-    def q_from_projection(self, projected: jax.Array, actions: jax.Array) -> jax.Array:
-        hidden = self.actor_to_critic_layer(projected, actions)  # (B, 2 x width): head j's units in block j
-        hidden = hidden.reshape(*hidden.shape[:-1], 2, self.actor_to_critic)
-        return jnp.einsum("...jh,jhk->j...k", hidden, self.q_kernel) + self.q_bias[:, None, :]
-
-    def __call__(self, obs: jax.Array, actions: jax.Array) -> jax.Array:
-        return self.q_from_projection(self.project(self.features(obs)), actions)
 
 
 class HybridPolicy(nn.Module):
@@ -204,7 +171,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
     k, n = env_spec.num_discrete, env_spec.num_continuous
     if n < 1:
         raise ValueError(f"Hybrid SAC needs at least one continuous action; env_spec has num_continuous={n}")
-    critic = TwinCritic(k, n, config.torso_features, config.actor_to_critic)
+    critic = Critic(k, n, config.torso_features, config.actor_to_critic, heads=2)  # the twin critics, (2, B, k)
     policy = HybridPolicy(k, n)
     critic_opt = make_optimizer(config.critic_learning_rate, config.max_grad_norm)
     policy_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
@@ -213,14 +180,14 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
     target_entropy_c = config.target_entropy_continuous_per_dim * n
 
     def features(critic_params, obs):
-        return critic.apply(critic_params, obs, method=TwinCritic.features)
+        return critic.apply(critic_params, obs, method=Critic.features)
 
     def project(critic_params, feats):
-        return critic.apply(critic_params, feats, method=TwinCritic.project)
+        return critic.apply(critic_params, feats, method=Critic.project)
 
     def q_twin(critic_params, projected, actions):
         """(2, B, k) from ``project(features)`` and (B, n) actions."""
-        return critic.apply(critic_params, projected, actions, method=TwinCritic.q_from_projection)
+        return critic.apply(critic_params, projected, actions, method=Critic.q_from_projection)
 
     def init(key: jax.Array) -> HybridSacState:
         k_critic, k_policy, k_state = jax.random.split(key, 3)
