@@ -185,12 +185,11 @@ class Learner:
     @staticmethod
     @jax.jit
     def _copy(state):
-        # The agents' state contract: ``params`` (OnlineAndTarget), ``step`` and ``key``, whatever the
-        # other fields (optimizer states) are called; ``act`` reads only these.
+        # The agents' state contract, (params: OnlineAndTarget, opt_states, step, key): ``act`` reads the
+        # online parameters and the step; the targets and the optimizer states stay behind.
         online = jax.tree.map(jnp.copy, state.params.online)
-        others = {name: None for name in state._fields if name not in ("params", "step", "key")}
-        return state._replace(params=state.params._replace(online=online, target=None), step=jnp.copy(state.step),
-                              key=jnp.copy(state.key), **others)
+        return state._replace(params=state.params._replace(online=online, target=None), opt_states=None,
+                              step=jnp.copy(state.step), key=jnp.copy(state.key))
 
     def _acting_copy(self, state):
         # Copied on the update's device first: the update donates ``state``, and the copy's own
