@@ -71,7 +71,6 @@ def agent_schema(name: str, config, schema_name: str) -> type:
 AGENT_SCHEMAS = {f"{name}{suffix}": agent_schema(name, preset(), f"{name.title().replace('_', '')}{suffix.title()}Conf")
                  for name, (_, config_cls) in REGISTRY.items()
                  for suffix, preset in (("", config_cls), ("_paper", config_cls.paper))}
-AgentConf = AGENT_SCHEMAS["dacan"]
 
 
 @dataclass
