@@ -3,6 +3,9 @@
 - :class:`StopSignals`: SIGINT and SIGTERM become a request the trainer honours at the next step
   (it saves a checkpoint, ends its engines and exits 130 or 143), or, while nothing can be lost
   yet (start-up, evaluation), an immediate :class:`Stopped`.
+- :class:`GridStop`: the same request carried to a grid's Ray workers through a file in the sweep
+  directory (they run in other process groups, on other machines too): each running job saves a
+  checkpoint and stops, and no further job starts.
 - :func:`shielded`: a ViZDoom engine is started with SIGINT and SIGTERM blocked, so that Ctrl-C in a
   terminal, which reaches the whole foreground process group, stops the trainer and not its
   engines: the trainer ends them itself once its checkpoint is written.
@@ -19,7 +22,9 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 from typing import Iterator
 
 import numpy as np
@@ -55,6 +60,7 @@ class StopSignals:
     def __init__(self, immediate: bool = True):
         self.requested: str | None = None
         self.immediate = immediate
+        self.pid = os.getpid()  # a copy unpickled in another process (a Ray worker) has no handlers there
         self._previous = {s: signal.signal(s, self._handle) for s in TERMINAL_SIGNALS}
 
     def _handle(self, signum, frame) -> None:
@@ -82,6 +88,78 @@ class StopSignals:
     def restore(self) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
+
+
+class GridStop:
+    """A stop request for a multirun on Ray, as a file in its sweep directory.
+
+    The driver's stop signal cannot reach the jobs itself: Ray's workers are in process groups of
+    their own (on other machines, on a cluster), and Ray ends them with SIGKILL when the driver
+    exits. So the driver writes ``<sweep dir>/stop_requested`` (:meth:`request`); each job's worker
+    polls for it (:meth:`forwarded`) and sends the named signal to its own process, whose trainer
+    then stops as after a Ctrl-C of its own run: a checkpoint, its engines ended, exit 130 or 143. A
+    job that has not started yet sees the file and does not start (:meth:`requested`). Rerunning the
+    grid removes the file (:meth:`clear`) and resumes every job."""
+
+    NAME = "stop_requested"
+
+    def __init__(self, sweep_dir, poll_s: float = 0.5):
+        self.path = Path(sweep_dir) / self.NAME
+        self.poll_s = poll_s
+
+    def clear(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+    def request(self, signal_name: str) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.write_text(signal_name + "\n")
+
+    def requested(self) -> str | None:
+        """The signal's name once :meth:`request` was called (by any process), else None."""
+        try:
+            name = self.path.read_text().strip()
+        except OSError:
+            return None
+        return name if name in {s.name for s in TERMINAL_SIGNALS} else "SIGTERM"
+
+    @contextlib.contextmanager
+    def forwarded(self) -> Iterator[None]:
+        """Within (a job in a worker): a request becomes the named signal to this process, once."""
+        done = threading.Event()
+
+        def poll() -> None:
+            while not done.wait(self.poll_s):
+                name = self.requested()
+                if name is not None:
+                    os.kill(os.getpid(), getattr(signal, name))
+                    return
+
+        thread = threading.Thread(target=poll, name="grid-stop", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join()
+
+    @contextlib.contextmanager
+    def requested_on(self, signals: "StopSignals") -> Iterator[None]:
+        """Within (the driver, its signals deferred): a signal it receives is written as the request."""
+        done = threading.Event()
+
+        def poll() -> None:
+            while not done.wait(0.2):
+                if signals.requested is not None:
+                    self.request(signals.requested)
+                    return
+
+        thread = threading.Thread(target=poll, name="grid-stop-driver", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join()
 
 
 @contextlib.contextmanager

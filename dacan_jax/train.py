@@ -16,8 +16,10 @@ if __name__ == "__main__":  # first of all: a stop signal during the imports bel
     _SIGNALS = StopSignals(immediate=False)
 
 import collections
+import contextlib
 import logging
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -351,6 +353,7 @@ def main(signals=None) -> int:
 
         from dacan_jax import config as config_lib
 
+        grid_stop = None
         try:
             given = sys.argv[1:]
             multirun = any(flag in given for flag in MULTIRUN_FLAGS)
@@ -366,6 +369,9 @@ def main(signals=None) -> int:
                 how = "in parallel on Ray" if on_ray else "one after another"
                 sweep_dir = next((a.split("=", 1)[1] for a in argv if a.startswith("hydra.sweep.dir=")), MULTIRUN_DIR)
                 print(f"multirun: {jobs} jobs, {how}, under {sweep_dir.rstrip('/')}/", flush=True)
+                if on_ray:  # the jobs run in Ray's workers: a stop signal reaches them through a file
+                    grid_stop = faults.GridStop(sweep_dir)
+                    grid_stop.clear()  # a rerun resumes the grid
             else:
                 check_composition(argv)
         except UsageError as error:
@@ -387,8 +393,21 @@ def main(signals=None) -> int:
                     codes.append(0)
                     return
                 resume = bool(done)
+            job_signals, job_stop = signals, None
+            if signals.pid != os.getpid():
+                # A Ray worker: ``signals`` is an unpickled copy of the driver's, not installed here. The
+                # worker gets its own, so that SIGINT or SIGTERM to it, or the driver's (GridStop), stop
+                # the job with a checkpoint, as in a run of its own.
+                job_stop = faults.GridStop(HydraConfig.get().sweep.dir)
+                if job_stop.requested() is not None:
+                    print(f"not starting {run_dir}: the grid was stopped by {job_stop.requested()}", flush=True)
+                    return
+                job_signals = faults.StopSignals(immediate=True)
+                # Ray blocks SIGINT in its workers' main thread: unblocked, it reaches the handler.
+                mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, faults.TERMINAL_SIGNALS)
             try:
-                codes.append(train(cfg, run_dir, signals, resume=resume))
+                with job_stop.forwarded() if job_stop is not None else contextlib.nullcontext():
+                    codes.append(train(cfg, run_dir, job_signals, resume=resume))
             except (UsageError, ValueError) as error:
                 print(f"error: {error}", file=sys.stderr)
                 codes.append(2)
@@ -396,13 +415,28 @@ def main(signals=None) -> int:
                 print(f"error: {error}", file=sys.stderr)
                 codes.append(1)
             except faults.Stopped as stop:
-                code["stopped"] = stop
+                if job_stop is not None:  # in a worker: the driver goes on to its own message
+                    print(f"stopped {run_dir} by {stop.signal_name} before training began; nothing new to save",
+                          flush=True)
+                else:
+                    code["stopped"] = stop
+            finally:
+                if job_signals is not signals:
+                    job_signals.restore()
+                    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
         sys.argv = [sys.argv[0]] + (["--multirun"] if multirun else []) + argv
+        if grid_stop is not None:
+            signals.immediate = False  # the driver passes a signal on and waits for its jobs to save
         try:
-            _entry()
+            with grid_stop.requested_on(signals) if grid_stop is not None else contextlib.nullcontext():
+                _entry()
         except SystemExit as exit_:
             codes.append(int(exit_.code or 0))
+        if grid_stop is not None and signals.requested is not None:
+            print(f"grid stopped by {signals.requested}: its running jobs saved a checkpoint and no further job "
+                  "started; rerun the same command to resume it", flush=True)
+            return faults.exit_code(signals.requested)
         if "stopped" in code:
             raise code["stopped"]
         return next((c for c in codes if c), 0)

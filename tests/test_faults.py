@@ -154,7 +154,7 @@ def test_an_engine_killed_mid_run_is_restarted_and_counted(tmp_path):
     engines = engines_of(evaluation.pid)
     time.sleep(1.0)
     os.killpg(evaluation.pid, signal.SIGINT)
-    out, err = evaluation.communicate(timeout=60)
+    out, err = evaluation.communicate(timeout=180)  # it may be compiling the policy: the handler runs after
     assert evaluation.returncode == 130, err[-2000:]
     assert "stopped by SIGINT during the evaluation; nothing written" in out
     assert "Traceback" not in err

@@ -3,9 +3,13 @@ validated before the first starts, and a rerun of the same command that skips fi
 resumes unfinished ones."""
 
 import json
+import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -15,9 +19,13 @@ TINY = ["train.total_steps=150", "checkpoint.every_steps=100", "train.learning_s
         "train.log_every_updates=10", "train.batch_size=16"]
 
 
+# Ray folds similar lines of several workers into one ("[repeated 2x across cluster]").
+ENV = {**os.environ, "RAY_DEDUP_LOGS": "0"}
+
+
 def multirun(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "dacan_jax.train", "-m", *args], capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, env=ENV)
 
 
 def test_a_grid_runs_every_job_and_a_rerun_skips_finished_and_resumes_unfinished(tmp_path):
@@ -64,3 +72,51 @@ def test_a_grid_on_a_local_ray_cluster(tmp_path):
     assert result.stdout.splitlines()[0] == f"multirun: 2 jobs, in parallel on Ray, under {sweep}/"
     runs = sorted(p for p in sweep.iterdir() if p.is_dir())
     assert len(runs) == 2 and all(checkpoint_steps(p) == [100, 150] for p in runs)
+
+
+def test_ctrl_c_stops_a_ray_grid_with_a_checkpoint_per_running_job_and_a_rerun_resumes_it(tmp_path):
+    """SIGINT to the driver's process group, as a terminal's Ctrl-C: Ray's workers are in groups of
+    their own, so the request reaches them through ``stop_requested`` in the sweep directory. The
+    two running jobs save and stop, the queued third does not start, and the rerun clears the file."""
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    sweep = tmp_path / "multirun"
+    out = tmp_path / "driver.log"
+    args = ["hydra/launcher=ray", "+hydra.launcher.ray.remote.num_cpus=1", "seed=0,1,2", *TINY,
+            f"hydra.sweep.dir={sweep}"]
+    with open(out, "w") as log:
+        driver = subprocess.Popen([sys.executable, "-m", "dacan_jax.train", "-m", *args, "train.total_steps=100000"],
+                                  stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True, env=ENV)
+    try:
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline and driver.poll() is None:  # both running jobs past step 200
+            steps = {}
+            for pid, step in re.findall(r"pid=(\d+)\).*?step (\d+) \|", out.read_text()):
+                steps[pid] = max(steps.get(pid, 0), int(step))
+            if len(steps) == 2 and min(steps.values()) >= 200:
+                break
+            time.sleep(1)
+        assert driver.poll() is None, out.read_text()[-3000:]
+        os.killpg(driver.pid, signal.SIGINT)
+        assert driver.wait(timeout=180) == 130, out.read_text()[-3000:]
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+    text = out.read_text()
+    assert "grid stopped by SIGINT: its running jobs saved a checkpoint" in text
+    runs = {int(re.search(r"seed=(\d)", p.name).group(1)): p for p in sweep.iterdir() if p.is_dir()}
+    saved = {seed: checkpoint_steps(run) for seed, run in runs.items()}
+    started = [seed for seed, steps in saved.items() if steps]
+    assert len(started) == 2, saved  # the third job did not start
+    for seed in started:
+        stopped_at = int(re.search(rf"stopped by SIGINT at step (\d+); checkpoint saved in {re.escape(str(runs[seed]))}",
+                                   text).group(1))
+        assert saved[seed][-1] == stopped_at >= 200
+    assert (sweep / "stop_requested").read_text().strip() == "SIGINT"
+
+    result = multirun(*args, "train.total_steps=150", timeout=600)  # the stopped jobs are past 150: finished
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert not (sweep / "stop_requested").exists()
+    assert result.stdout.count("skipping ") == 2
+    runs = {int(re.search(r"seed=(\d)", p.name).group(1)): p for p in sweep.iterdir() if p.is_dir()}
+    (queued,) = {0, 1, 2} - set(started)
+    assert checkpoint_steps(runs[queued]) == [100, 150]
