@@ -1,5 +1,9 @@
 """Aggregate runs over seeds: ``python -m dacan_jax.report RUNS... [--out DIR] [--group-by agent|config]``.
 
+``--status`` prints instead where each run stands (a grid's progress): its newest checkpoint against
+its budget, its episodes and the mean of its last 100, when its log was last written, and whether it
+is finished, running, stopped or not started; it writes nothing and evaluates nothing.
+
 RUNS are run directories (``runs/...``, written by ``dacan_jax.train``) or result folders
 (``experiments/results/...``, written by ``experiments/summarise.py``), or globs of them. Runs are
 grouped by (experiment, agent), or with ``--group-by config`` by (experiment, agent, composed agent and
@@ -28,6 +32,7 @@ import glob
 import json
 import subprocess
 import sys
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +56,7 @@ class Run:
     greedy_step: int | None = None
     agent_steps: int = 0  # the run's budget reached: its newest checkpoint's step
     settings: tuple = ()  # (key, value) of the composed agent and env config, flattened
+    budget: int | None = None  # train.total_steps of its config
 
 
 def flatten(node, prefix: str = "") -> list[tuple[str, str]]:
@@ -102,7 +108,8 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
                np.array([int(r["step"]) for r in episodes_rows]), np.array([float(r[name]) for r in episodes_rows]),
                None if evaluation is None else float(evaluation[name]["mean"]),
                None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps,
-               tuple(sorted(flatten({"agent": config["agent"], "env": config["env"]}))))
+               tuple(sorted(flatten({"agent": config["agent"], "env": config["env"]}))),
+               config.get("train", {}).get("total_steps"))
 
 
 def trailing_mean_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int = 100) -> np.ndarray:
@@ -246,6 +253,36 @@ def markdown(groups: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+RUNNING_WITHIN_S = 600  # a run whose log was written this recently counts as running
+
+
+def status(paths: list[Path], now: float | None = None) -> str:
+    """A markdown table of where each run stands (``--status``)."""
+    now = time.time() if now is None else now
+    lines = ["| run | agent | seed | checkpoint / budget | episodes | last 100 | log written | state |",
+             "|---|---|---|---|---|---|---|---|"]
+    for path in paths:
+        try:
+            run = load_run(path, evaluate=False, episodes=0)
+        except ValueError:  # a job's folder made before its first episode, or that never started
+            lines.append(f"| {path.name} | | | | 0 | | | not started |")
+            continue
+        metric = metric_name(run.experiment)
+        last = f"{metric} {run.metric[-100:].mean():.2f}" if len(run.metric) else "-"
+        age = now - (path / "metrics.csv").stat().st_mtime
+        budget = f"{run.budget:,}" if run.budget else "?"
+        if run.budget and run.agent_steps >= run.budget:
+            state = "finished"
+        elif age < RUNNING_WITHIN_S:
+            state = "running" if not (path / "summary.json").exists() else "stopped"
+        else:
+            state = f"stopped (resumes from {run.agent_steps:,})" if run.agent_steps else "stopped (no checkpoint)"
+        ago = f"{age / 60:.0f} min ago" if age < 7200 else f"{age / 3600:.1f} h ago"
+        lines.append(f"| {path.name} | {run.agent} | {run.seed} | {run.agent_steps:,} / {budget} | {len(run.steps):,} | "
+                     f"{last} | {ago} | {state} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dacan_jax.report", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories or result folders, or globs of them")
@@ -253,11 +290,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--group-by", choices=("agent", "config"), default="agent")
     parser.add_argument("--episodes", type=int, default=20, help="greedy episodes for a run without an evaluation")
     parser.add_argument("--no-evaluate", action="store_true", help="never run an evaluation")
+    parser.add_argument("--status", action="store_true",
+                        help="print where each run stands (checkpoint, budget, state) and nothing else")
     args = parser.parse_args(argv)
-    paths = []
-    for pattern in args.runs:
-        matches = sorted(glob.glob(pattern)) or [pattern]
-        paths += [Path(m) for m in matches]
+    paths, matched = [], set()
+    for pattern in args.runs:  # a sweep's glob matches its multirun.yaml and stop_requested too: files are left out
+        matches = [Path(m) for m in sorted(glob.glob(pattern)) if Path(m).is_dir()] if glob.has_magic(pattern) else []
+        paths += matches or [Path(pattern)]
+        matched.update(matches)
+    if args.status:
+        missing = [p for p in paths if not p.is_dir()]
+        if missing:
+            print(f"error: no such run directory: {missing[0]}", file=sys.stderr)
+            return 2
+        print(status(paths), end="")
+        return 0
+    for path in [p for p in paths if p in matched and not (p / "metrics.csv").exists()]:
+        print(f"note: leaving out {path}: no metrics.csv (a job not started)", file=sys.stderr)
+        paths.remove(path)
     try:
         runs = [load_run(p, not args.no_evaluate, args.episodes) for p in paths]
     except (ValueError, OSError, KeyError) as error:

@@ -12,10 +12,11 @@ import yaml
 from dacan_jax.report import bootstrap_ci, iqm, t_interval, trailing_mean_curve
 
 
-def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", n_step=1):
+def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", n_step=1, budget=15_000):
     folder.mkdir(parents=True)
     (folder / "config.yaml").write_text(yaml.safe_dump({"seed": seed, "env": {"scenario": experiment},
-                                                         "agent": {"name": agent, "n_step": n_step}}))
+                                                         "agent": {"name": agent, "n_step": n_step},
+                                                         "train": {"total_steps": budget}}))
     with open(folder / "metrics.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["kind", "step", "return", "kills"])
         writer.writeheader()
@@ -65,3 +66,38 @@ def test_report_cli_groups_seeds_and_writes_table_and_figure(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "missing")], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "missing" in bad.stderr
+
+
+def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
+    import os
+    import time
+
+    write_result(tmp_path / "done", "dacan", 0, [2] * 150, 5.0)  # 15,000 of 15,000 steps
+    write_result(tmp_path / "going", "dacan", 1, [4] * 50, 7.0)  # its log just written
+    write_result(tmp_path / "halted", "ddqn", 2, [1] * 80, 1.0)  # its log written 3 h ago
+    for name in ("going", "halted"):  # run directories: the steps done are their newest checkpoint's
+        (tmp_path / name / "summary.json").unlink()
+        (tmp_path / name / "checkpoints" / "4000").mkdir(parents=True)
+    old = time.time() - 3 * 3600
+    os.utime(tmp_path / "halted" / "metrics.csv", (old, old))
+    (tmp_path / "queued" / ".hydra").mkdir(parents=True)  # Hydra made the folder; the job never started
+    (tmp_path / "multirun.yaml").write_text("{}\n")
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "*")],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    rows = {line.split(" | ")[0].strip("| "): line for line in result.stdout.splitlines()[2:]}
+    assert set(rows) == {"done", "going", "halted", "queued"}
+    assert "| 15,000 / 15,000 | 150 | kills 2.00 |" in rows["done"] and rows["done"].endswith("| finished |")
+    assert "| 4,000 / 15,000 | 50 | kills 4.00 | 0 min ago | running |" in rows["going"]
+    assert rows["halted"].endswith("| 3.0 h ago | stopped (resumes from 4,000) |")
+    assert rows["queued"].endswith("| not started |")
+    assert not (tmp_path / "report").exists()
+    # The report over the same glob leaves out the job that never started and the sweep's files.
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "*"), "--no-evaluate",
+                             "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == f"note: leaving out {tmp_path / 'queued'}: no metrics.csv (a job not started)\n"
+    assert "| defend_the_center | ddqn | (defaults) | 1 | 4,000 |" in result.stdout
+    bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "nothing")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.strip() == f"error: no such run directory: {tmp_path / 'nothing'}"
