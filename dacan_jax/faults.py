@@ -96,7 +96,7 @@ class GridStop:
     The driver's stop signal cannot reach the jobs itself: Ray's workers are in process groups of
     their own (on other machines, on a cluster), and Ray ends them with SIGKILL when the driver
     exits. So the driver writes ``<sweep dir>/stop_requested`` (:meth:`request`); each job's worker
-    polls for it (:meth:`forwarded`) and sends the named signal to its own process, whose trainer
+    polls for it (:meth:`in_worker`) and sends the named signal to its own process, whose trainer
     then stops as after a Ctrl-C of its own run: a checkpoint, its engines ended, exit 130 or 143. A
     job that has not started yet sees the file and does not start (:meth:`requested`). Rerunning the
     grid removes the file (:meth:`clear`) and resumes every job."""
@@ -123,43 +123,43 @@ class GridStop:
         return name if name in {s.name for s in TERMINAL_SIGNALS} else "SIGTERM"
 
     @contextlib.contextmanager
-    def forwarded(self) -> Iterator[None]:
-        """Within (a job in a worker): a request becomes the named signal to this process, once."""
-        done = threading.Event()
-
-        def poll() -> None:
-            while not done.wait(self.poll_s):
-                name = self.requested()
-                if name is not None:
-                    os.kill(os.getpid(), getattr(signal, name))
-                    return
-
-        thread = threading.Thread(target=poll, name="grid-stop", daemon=True)
-        thread.start()
+    def in_worker(self) -> Iterator["StopSignals"]:
+        """Within (a job in a Ray worker): this process's own :class:`StopSignals` (immediate until the
+        trainer defers them), SIGINT unblocked (Ray blocks it in its workers' main thread), and a
+        request sent to this process as the signal it names, once."""
+        signals = StopSignals(immediate=True)
+        mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, TERMINAL_SIGNALS)
         try:
-            yield
+            with _watching(self.requested, lambda name: os.kill(os.getpid(), getattr(signal, name)), self.poll_s):
+                yield signals
         finally:
-            done.set()
-            thread.join()
+            signals.restore()
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
-    @contextlib.contextmanager
-    def requested_on(self, signals: "StopSignals") -> Iterator[None]:
+    def requested_on(self, signals: "StopSignals") -> contextlib.AbstractContextManager:
         """Within (the driver, its signals deferred): a signal it receives is written as the request."""
-        done = threading.Event()
+        return _watching(lambda: signals.requested, self.request, self.poll_s)
 
-        def poll() -> None:
-            while not done.wait(0.2):
-                if signals.requested is not None:
-                    self.request(signals.requested)
-                    return
 
-        thread = threading.Thread(target=poll, name="grid-stop-driver", daemon=True)
-        thread.start()
-        try:
-            yield
-        finally:
-            done.set()
-            thread.join()
+@contextlib.contextmanager
+def _watching(poll, act, every_s: float) -> Iterator[None]:
+    """Within: a thread calls ``poll()`` every ``every_s`` and ``act`` once on the first value that is not None."""
+    done = threading.Event()
+
+    def watch() -> None:
+        while not done.wait(every_s):
+            value = poll()
+            if value is not None:
+                act(value)
+                return
+
+    thread = threading.Thread(target=watch, name="grid-stop", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
 
 
 @contextlib.contextmanager

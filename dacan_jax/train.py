@@ -19,7 +19,6 @@ import collections
 import contextlib
 import logging
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -393,20 +392,17 @@ def main(signals=None) -> int:
                     codes.append(0)
                     return
                 resume = bool(done)
-            job_signals, job_stop = signals, None
+            job_stop = None
             if signals.pid != os.getpid():
                 # A Ray worker: ``signals`` is an unpickled copy of the driver's, not installed here. The
-                # worker gets its own, so that SIGINT or SIGTERM to it, or the driver's (GridStop), stop
-                # the job with a checkpoint, as in a run of its own.
+                # job gets the worker's own, so that SIGINT or SIGTERM to the worker, or the driver's
+                # (through GridStop), stop it with a checkpoint, as in a run of its own.
                 job_stop = faults.GridStop(HydraConfig.get().sweep.dir)
                 if job_stop.requested() is not None:
                     print(f"not starting {run_dir}: the grid was stopped by {job_stop.requested()}", flush=True)
                     return
-                job_signals = faults.StopSignals(immediate=True)
-                # Ray blocks SIGINT in its workers' main thread: unblocked, it reaches the handler.
-                mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, faults.TERMINAL_SIGNALS)
             try:
-                with job_stop.forwarded() if job_stop is not None else contextlib.nullcontext():
+                with job_stop.in_worker() if job_stop is not None else contextlib.nullcontext(signals) as job_signals:
                     codes.append(train(cfg, run_dir, job_signals, resume=resume))
             except (UsageError, ValueError) as error:
                 print(f"error: {error}", file=sys.stderr)
@@ -420,10 +416,6 @@ def main(signals=None) -> int:
                           flush=True)
                 else:
                     code["stopped"] = stop
-            finally:
-                if job_signals is not signals:
-                    job_signals.restore()
-                    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
         sys.argv = [sys.argv[0]] + (["--multirun"] if multirun else []) + argv
         if grid_stop is not None:
