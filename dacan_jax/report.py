@@ -261,6 +261,12 @@ def status(paths: list[Path], now: float | None = None) -> str:
     now = time.time() if now is None else now
     lines = ["| run | agent | seed | checkpoint / budget | episodes | last 100 | log written | state |",
              "|---|---|---|---|---|---|---|---|"]
+
+    def last_speed(path: Path) -> float | None:  # the newest train row's steps/s
+        with open(path / "metrics.csv", newline="") as f:
+            speeds = [r["steps_per_s"] for r in csv.DictReader(f) if r["kind"] == "train" and r.get("steps_per_s")]
+        return float(speeds[-1]) if speeds else None
+
     for path in paths:
         try:
             run = load_run(path, evaluate=False, episodes=0)
@@ -274,7 +280,11 @@ def status(paths: list[Path], now: float | None = None) -> str:
         if run.budget and run.agent_steps >= run.budget:
             state = "finished"
         elif age < RUNNING_WITHIN_S:
-            state = "running" if not (path / "summary.json").exists() else "stopped"
+            state = "running"
+            speed = last_speed(path)
+            if speed and run.budget:
+                done = int(run.steps[-1]) if len(run.steps) else run.agent_steps
+                state += f", {speed:.0f} steps/s, {(run.budget - done) / speed / 3600:.1f} h left"
         else:
             state = f"stopped (resumes from {run.agent_steps:,})" if run.agent_steps else "stopped (no checkpoint)"
         ago = f"{age / 60:.0f} min ago" if age < 7200 else f"{age / 3600:.1f} h ago"

@@ -78,6 +78,12 @@ def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
     for name in ("going", "halted"):  # run directories: the steps done are their newest checkpoint's
         (tmp_path / name / "summary.json").unlink()
         (tmp_path / name / "checkpoints" / "4000").mkdir(parents=True)
+    with open(tmp_path / "going" / "metrics.csv", newline="") as f:  # 10,000 steps to go at 20 steps/s
+        logged = list(csv.DictReader(f))
+    with open(tmp_path / "going" / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=[*logged[0], "steps_per_s"])
+        writer.writeheader()
+        writer.writerows(logged + [{"kind": "train", "step": 5000, "steps_per_s": 20.0}])
     old = time.time() - 3 * 3600
     os.utime(tmp_path / "halted" / "metrics.csv", (old, old))
     (tmp_path / "queued" / ".hydra").mkdir(parents=True)  # Hydra made the folder; the job never started
@@ -88,7 +94,7 @@ def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
     rows = {line.split(" | ")[0].strip("| "): line for line in result.stdout.splitlines()[2:]}
     assert set(rows) == {"done", "going", "halted", "queued"}
     assert "| 15,000 / 15,000 | 150 | kills 2.00 |" in rows["done"] and rows["done"].endswith("| finished |")
-    assert "| 4,000 / 15,000 | 50 | kills 4.00 | 0 min ago | running |" in rows["going"]
+    assert "| 4,000 / 15,000 | 50 | kills 4.00 | 0 min ago | running, 20 steps/s, 0.1 h left |" in rows["going"]
     assert rows["halted"].endswith("| 3.0 h ago | stopped (resumes from 4,000) |")
     assert rows["queued"].endswith("| not started |")
     assert not (tmp_path / "report").exists()
