@@ -365,6 +365,13 @@ def main(signals=None) -> int:
                 on_ray = any(a.startswith("hydra/launcher=ray") for a in argv)
                 if on_ray and not any("hydra.launcher.ray.remote.max_calls" in a for a in argv):
                     argv = argv + ["+hydra.launcher.ray.remote.max_calls=1"]  # a fresh worker process per job: JAX starts fresh
+                address = os.environ.get("RAY_ADDRESS") or next(
+                    (a.split("=", 1)[1] for a in argv if a.lstrip("+").startswith("hydra.launcher.ray.init.address=")), None)
+                if on_ray and address not in (None, "", "null", "local") and \
+                        not any("hydra.launcher.ray.init.object_store_memory" in a for a in argv):
+                    # The launcher sizes the object store of the local cluster it starts (75 MB); ray.init
+                    # refuses any size when it joins an existing cluster, whose own size stands.
+                    argv = argv + ["+hydra.launcher.ray.init.object_store_memory=null"]
                 how = "in parallel on Ray" if on_ray else "one after another"
                 sweep_dir = next((a.split("=", 1)[1] for a in argv if a.startswith("hydra.sweep.dir=")), MULTIRUN_DIR)
                 print(f"multirun: {jobs} jobs, {how}, under {sweep_dir.rstrip('/')}/", flush=True)

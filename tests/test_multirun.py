@@ -7,6 +7,7 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -120,3 +121,43 @@ def test_ctrl_c_stops_a_ray_grid_with_a_checkpoint_per_running_job_and_a_rerun_r
     runs = {int(re.search(r"seed=(\d)", p.name).group(1)): p for p in sweep.iterdir() if p.is_dir()}
     (queued,) = {0, 1, 2} - set(started)
     assert checkpoint_steps(runs[queued]) == [100, 150]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
+    """The README's cluster command, against a head node started here (``ray start --head``), by its
+    Ray Client address: the job runs on that cluster's worker and completes."""
+    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+    gcs, client = free_port(), free_port()
+    head = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "ray"), "start", "--head", "--block",
+                             "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}",
+                             "--include-dashboard=false", "--disable-usage-stats"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        sweep = tmp_path / "multirun"
+        env = {**ENV, "RAY_ADDRESS": f"ray://127.0.0.1:{client}"}
+        deadline = time.monotonic() + 120
+        while not listening(client) and time.monotonic() < deadline:  # the head takes some seconds to start
+            time.sleep(1)
+        result = subprocess.run([sys.executable, "-m", "dacan_jax.train", "-m", "hydra/launcher=ray",
+                                 "+hydra.launcher.ray.remote.num_cpus=1", "seed=0", *TINY, f"hydra.sweep.dir={sweep}"],
+                                capture_output=True, text=True, timeout=600, env=env)
+        assert result.returncode == 0, (result.stdout + result.stderr)[-3000:]
+        (run,) = [p for p in sweep.iterdir() if p.is_dir()]
+        assert checkpoint_steps(run) == [100, 150]
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
