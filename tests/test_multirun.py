@@ -10,6 +10,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
@@ -139,8 +140,11 @@ def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
     Ray Client address: the job runs on that cluster's worker and completes."""
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     gcs, client = free_port(), free_port()
+    # Its own temp dir (short: Ray's socket paths must fit 107 bytes), so that its address file, which
+    # a killed head leaves behind, is not the one a later local ray.init finds in /tmp/ray.
+    temp = tempfile.mkdtemp(prefix="rayhead", dir="/tmp")
     head = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "ray"), "start", "--head", "--block",
-                             "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}",
+                             "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}", f"--temp-dir={temp}",
                              "--include-dashboard=false", "--disable-usage-stats"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
     try:
@@ -161,3 +165,4 @@ def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
             head.wait(timeout=30)
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(temp, ignore_errors=True)
