@@ -94,8 +94,8 @@ class GridStop:
     """A stop request for a multirun on Ray, as a file in its sweep directory.
 
     The driver's stop signal cannot reach the jobs itself: Ray's workers are in process groups of
-    their own (on other machines, on a cluster), and Ray ends them with SIGKILL when the driver
-    exits. So the driver writes ``<sweep dir>/stop_requested`` (:meth:`request`); each job's worker
+    their own (or on other machines), and when the driver exits Ray ends them at once, with no
+    checkpoint. So the driver writes ``<sweep dir>/stop_requested`` (:meth:`request`); each job's worker
     polls for it (:meth:`in_worker`) and sends the named signal to its own process, whose trainer
     then stops as after a Ctrl-C of its own run: a checkpoint, its engines ended, exit 130 or 143. A
     job that has not started yet sees the file and does not start (:meth:`requested`). Rerunning the
