@@ -19,6 +19,7 @@ import collections
 import contextlib
 import logging
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -57,7 +58,7 @@ def prepare_argv(argv: list[str]) -> list[str]:
                 for value in arg.split("=", 1)[1].split(","):  # a multirun sweeps a comma-separated list
                     if value not in group_choices(group):
                         raise UsageError(f"unknown {group} {value!r}; valid choices: {', '.join(group_choices(group))}")
-    resume = [arg.split("=", 1)[1] for arg in argv if arg.startswith("resume=")]
+    resume = [unquoted(arg.split("=", 1)[1]) for arg in argv if arg.startswith("resume=")]
     if not resume or not resume[-1]:
         return argv
     run_dir = Path(resume[-1]).resolve()
@@ -68,7 +69,17 @@ def prepare_argv(argv: list[str]) -> list[str]:
     previous = [o for o in previous if not o.startswith(("resume=", "hydra.run.dir="))]
     given = [a for a in argv if not a.startswith("resume=")]
     # The run's own overrides first, then the new ones (a larger train.total_steps, say).
-    return previous + given + [f"resume={run_dir}", f"hydra.run.dir={run_dir}"]
+    return previous + given + [f"resume={quoted(run_dir)}", f"hydra.run.dir={quoted(run_dir)}"]
+
+
+def quoted(path) -> str:
+    """``path`` as one Hydra override value: a multirun job's folder holds ``=`` and ``,``."""
+    return "'" + str(path).replace("'", "\\'") + "'"
+
+
+def unquoted(value: str) -> str:
+    """A value as given on the command line, without the quotes Hydra would take off."""
+    return value[1:-1] if len(value) >= 2 and value[0] == value[-1] and value[0] in "'\"" else value
 
 
 def sweep_jobs(argv: list[str]) -> list[list[str]]:
@@ -326,11 +337,11 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     step, episodes = position.step, position.episodes
     if result.failure is not None:
         failure = result.failure if result.state_is_sound else f"{result.failure} ({watch.skipped} updates skipped as non-finite)"
-        raise RunFailed(f"{failure}; " + (f"checkpoint {step} saved. Resume with: python -m dacan_jax.train resume={run_dir}"
+        raise RunFailed(f"{failure}; " + (f"checkpoint {step} saved. Resume with: python -m dacan_jax.train {shlex.quote(f'resume={run_dir}')}"
                                           if final_saved else f"not saved; {newest_checkpoint()}"))
     if result.stopped and final_saved:
         print(f"stopped by {signals.requested} at step {step}; checkpoint saved in {run_dir / 'checkpoints' / str(step)}. "
-              f"Resume with: python -m dacan_jax.train resume={run_dir}", flush=True)
+              f"Resume with: python -m dacan_jax.train {shlex.quote(f'resume={run_dir}')}", flush=True)
     mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
     print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
           f"episodes {np.mean(recent_returns or [float('nan')]):.2f}, mean kills {mean_kills:.2f}", flush=True)

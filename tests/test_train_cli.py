@@ -134,9 +134,9 @@ def test_evaluate_a_run_without_checkpoint_is_one_line(tmp_path):
 
 def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
     """The first part runs with ``train.overlap=true`` (acting on a second CPU device), the resumed without."""
-    run_dir = tmp_path / "run"
+    run_dir = tmp_path / "agent=dacan,seed=0"  # named as a multirun's job: '=' and ',' in the path
     cmd = [sys.executable, "-m", "dacan_jax.train", "experiment=defend_the_center", "train.total_steps=100000",
-           "checkpoint.every_steps=100000", "train.overlap=true", *TINY, f"hydra.run.dir={run_dir}"]
+           "checkpoint.every_steps=100000", "train.overlap=true", *TINY, f"hydra.run.dir='{run_dir}'"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
     while time.time() < deadline:  # wait until it is learning
@@ -146,13 +146,14 @@ def test_sigterm_then_resume_continues_the_step_counter(tmp_path):
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err[-2000:]
-    assert "stopped by SIGTERM" in out
     assert "train.overlap: acting on cpu:1 while cpu:0 updates" in out
     stopped_at = max(int(p.name) for p in (run_dir / "checkpoints").iterdir())
     assert 64 < stopped_at < 100000
+    assert f"stopped by SIGTERM at step {stopped_at}; checkpoint saved in {run_dir / 'checkpoints' / str(stopped_at)}. " \
+           f"Resume with: python -m dacan_jax.train resume={run_dir}\n" in out
     episodes_before = [r for r in read_rows(run_dir) if r["kind"] == "episode"]
 
-    result = run_train(f"resume={run_dir}", f"train.total_steps={stopped_at + 150}")
+    result = run_train(f"resume={run_dir}", f"train.total_steps={stopped_at + 150}")  # as the line says
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.splitlines()[0] == f"resuming {run_dir} from checkpoint step {stopped_at}, writing on into it"
     assert f"done: {stopped_at + 150} steps" in result.stdout
