@@ -78,6 +78,12 @@ def newest_evaluation(path: Path) -> dict | None:
     return None
 
 
+def saved_steps(path: Path) -> list[int]:
+    """The steps of a run directory's checkpoints, oldest first (none in a result folder)."""
+    folder = path / "checkpoints"
+    return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
+
+
 def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
     config_path = path / ".hydra" / "config.yaml" if (path / ".hydra").is_dir() else path / "config.yaml"
     if not config_path.exists() or not (path / "metrics.csv").exists():
@@ -96,8 +102,7 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
     if (path / "summary.json").exists():
         agent_steps = int(json.loads((path / "summary.json").read_text())["agent_steps"])
     else:
-        checkpoints = sorted(int(p.name) for p in (path / "checkpoints").glob("*") if p.name.isdigit()) \
-            if (path / "checkpoints").is_dir() else []
+        checkpoints = saved_steps(path)
         agent_steps = checkpoints[-1] if checkpoints else (int(episodes_rows[-1]["step"]) if episodes_rows else 0)
     evaluation = newest_evaluation(path)
     if evaluation is None and evaluate and (path / "checkpoints").is_dir():
@@ -277,18 +282,22 @@ def status(paths: list[Path], now: float | None = None) -> str:
         last = f"{metric} {run.metric[-100:].mean():.2f}" if len(run.metric) else "-"
         age = now - (path / "metrics.csv").stat().st_mtime
         budget = f"{run.budget:,}" if run.budget else "?"
-        if run.budget and run.agent_steps >= run.budget:
+        if (path / "summary.json").exists() and not (path / "checkpoints").is_dir():
+            saved = run.agent_steps  # a result folder: the steps its summary gives
+        else:
+            saved = (saved_steps(path) or [0])[-1]  # what a resume starts from
+        if run.budget and saved >= run.budget:
             state = "finished"
         elif age < RUNNING_WITHIN_S:
             state = "running"
             speed = last_speed(path)
             if speed and run.budget:
-                done = int(run.steps[-1]) if len(run.steps) else run.agent_steps
+                done = int(run.steps[-1]) if len(run.steps) else saved
                 state += f", {speed:.0f} steps/s, {(run.budget - done) / speed / 3600:.1f} h left"
         else:
-            state = f"stopped (resumes from {run.agent_steps:,})" if run.agent_steps else "stopped (no checkpoint)"
+            state = f"stopped (resumes from {saved:,})" if saved else "stopped (no checkpoint: starts over)"
         ago = f"{age / 60:.0f} min ago" if age < 7200 else f"{age / 3600:.1f} h ago"
-        lines.append(f"| {path.name} | {run.agent} | {run.seed} | {run.agent_steps:,} / {budget} | {len(run.steps):,} | "
+        lines.append(f"| {path.name} | {run.agent} | {run.seed} | {saved:,} / {budget} | {len(run.steps):,} | "
                      f"{last} | {ago} | {state} |")
     return "\n".join(lines) + "\n"
 

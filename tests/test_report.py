@@ -84,18 +84,22 @@ def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
         writer = csv.DictWriter(f, fieldnames=[*logged[0], "steps_per_s"])
         writer.writeheader()
         writer.writerows(logged + [{"kind": "train", "step": 5000, "steps_per_s": 20.0}])
+    write_result(tmp_path / "unsaved", "ddqn", 3, [1] * 30, 1.0)  # stopped before its first checkpoint
+    (tmp_path / "unsaved" / "summary.json").unlink()
     old = time.time() - 3 * 3600
-    os.utime(tmp_path / "halted" / "metrics.csv", (old, old))
+    for name in ("halted", "unsaved"):
+        os.utime(tmp_path / name / "metrics.csv", (old, old))
     (tmp_path / "queued" / ".hydra").mkdir(parents=True)  # Hydra made the folder; the job never started
     (tmp_path / "multirun.yaml").write_text("{}\n")
     result = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "*")],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     rows = {line.split(" | ")[0].strip("| "): line for line in result.stdout.splitlines()[2:]}
-    assert set(rows) == {"done", "going", "halted", "queued"}
+    assert set(rows) == {"done", "going", "halted", "unsaved", "queued"}
     assert "| 15,000 / 15,000 | 150 | kills 2.00 |" in rows["done"] and rows["done"].endswith("| finished |")
     assert "| 4,000 / 15,000 | 50 | kills 4.00 | 0 min ago | running, 20 steps/s, 0.1 h left |" in rows["going"]
     assert rows["halted"].endswith("| 3.0 h ago | stopped (resumes from 4,000) |")
+    assert rows["unsaved"].endswith("| 0 / 15,000 | 30 | kills 1.00 | 3.0 h ago | stopped (no checkpoint: starts over) |")
     assert rows["queued"].endswith("| not started |")
     assert not (tmp_path / "report").exists()
     # The report over the same glob leaves out the job that never started and the sweep's files.
@@ -103,7 +107,7 @@ def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
                              "--out", str(tmp_path / "report")], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stderr == f"note: leaving out {tmp_path / 'queued'}: no metrics.csv (a job not started)\n"
-    assert "| defend_the_center | ddqn | (defaults) | 1 | 4,000 |" in result.stdout
+    assert "| defend_the_center | ddqn | (defaults) | 2 | 3,000/4,000 |" in result.stdout
     bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip() == f"error: no such run directory: {tmp_path / 'nothing'}"
