@@ -57,6 +57,7 @@ class Run:
     agent_steps: int = 0  # the run's budget reached: its newest checkpoint's step
     settings: tuple = ()  # (key, value) of the composed agent and env config, flattened
     budget: int | None = None  # train.total_steps of its config
+    speed: float | None = None  # agent steps/s on its newest train row
 
 
 def flatten(node, prefix: str = "") -> list[tuple[str, str]]:
@@ -98,7 +99,9 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
     experiment = config["env"]["scenario"]
     name = metric_name(experiment)
     with open(path / "metrics.csv", newline="") as f:
-        episodes_rows = [r for r in csv.DictReader(f) if r["kind"] == "episode"]
+        rows = list(csv.DictReader(f))
+    episodes_rows = [r for r in rows if r["kind"] == "episode"]
+    speeds = [r["steps_per_s"] for r in rows if r["kind"] == "train" and r.get("steps_per_s")]
     if (path / "summary.json").exists():
         agent_steps = int(json.loads((path / "summary.json").read_text())["agent_steps"])
     else:
@@ -114,7 +117,7 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
                None if evaluation is None else float(evaluation[name]["mean"]),
                None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps,
                tuple(sorted(flatten({"agent": config["agent"], "env": config["env"]}))),
-               config.get("train", {}).get("total_steps"))
+               config.get("train", {}).get("total_steps"), float(speeds[-1]) if speeds else None)
 
 
 def trailing_mean_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int = 100) -> np.ndarray:
@@ -267,11 +270,6 @@ def status(paths: list[Path], now: float | None = None) -> str:
     lines = ["| run | agent | seed | checkpoint / budget | episodes | last 100 | log written | state |",
              "|---|---|---|---|---|---|---|---|"]
 
-    def last_speed(path: Path) -> float | None:  # the newest train row's steps/s
-        with open(path / "metrics.csv", newline="") as f:
-            speeds = [r["steps_per_s"] for r in csv.DictReader(f) if r["kind"] == "train" and r.get("steps_per_s")]
-        return float(speeds[-1]) if speeds else None
-
     for path in paths:
         try:
             run = load_run(path, evaluate=False, episodes=0)
@@ -290,10 +288,9 @@ def status(paths: list[Path], now: float | None = None) -> str:
             state = "finished"
         elif age < RUNNING_WITHIN_S:
             state = "running"
-            speed = last_speed(path)
-            if speed and run.budget:
+            if run.speed and run.budget:
                 done = int(run.steps[-1]) if len(run.steps) else saved
-                state += f", {speed:.0f} steps/s, {(run.budget - done) / speed / 3600:.1f} h left"
+                state += f", {run.speed:.0f} steps/s, {(run.budget - done) / run.speed / 3600:.1f} h left"
         else:
             state = f"stopped (resumes from {saved:,})" if saved else "stopped (no checkpoint: starts over)"
         ago = f"{age / 60:.0f} min ago" if age < 7200 else f"{age / 3600:.1f} h ago"
