@@ -5,6 +5,7 @@ resumes unfinished ones."""
 import json
 import os
 import re
+import secrets
 import shutil
 import signal
 import socket
@@ -12,6 +13,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -137,22 +139,31 @@ def listening(port: int) -> bool:
 
 def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
     """The README's cluster command, against a head node started here (``ray start --head``), by its
-    Ray Client address: the job runs on that cluster's worker and completes."""
+    GCS address (the one ``ray start`` prints for joining): the job runs on that cluster's worker and
+    completes. (Its Ray Client address, ``ray://``, spawns a client server per driver, which once failed
+    to start in CI; that form was tried by hand.)"""
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
-    gcs, client = free_port(), free_port()
+    gcs, client = free_port(), free_port()  # its own client-server port too, so a default one in use cannot clash
     # Its own temp dir (short: Ray's socket paths must fit 107 bytes), so that its address file, which
     # a killed head leaves behind, is not the one a later local ray.init finds in /tmp/ray.
     temp = tempfile.mkdtemp(prefix="rayhead", dir="/tmp")
+    # Ray's token authentication (on by default in Ray 2.61): the head and every driver read the
+    # cluster's token; here from a file of this test's, not the user's ~/.ray/auth_token.
+    token = Path(temp) / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    env = {**ENV, "RAY_AUTH_TOKEN_PATH": str(token)}
+    head_log = tmp_path / "head.log"
     head = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "ray"), "start", "--head", "--block",
                              "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}", f"--temp-dir={temp}",
                              "--include-dashboard=false", "--disable-usage-stats"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=head_log.open("w"), stderr=subprocess.STDOUT, start_new_session=True, env=env)
     try:
         sweep = tmp_path / "multirun"
-        env = {**ENV, "RAY_ADDRESS": f"ray://127.0.0.1:{client}"}
+        env["RAY_ADDRESS"] = f"127.0.0.1:{gcs}"
         deadline = time.monotonic() + 120
-        while not listening(client) and time.monotonic() < deadline:  # the head takes some seconds to start
+        while not listening(gcs) and head.poll() is None and time.monotonic() < deadline:  # the head takes some seconds to start
             time.sleep(1)
+        assert head.poll() is None and listening(gcs), head_log.read_text()[-2000:]
         result = subprocess.run([sys.executable, "-m", "dacan_jax.train", "-m", "hydra/launcher=ray",
                                  "+hydra.launcher.ray.remote.num_cpus=1", "seed=0", *TINY, f"hydra.sweep.dir={sweep}"],
                                 capture_output=True, text=True, timeout=600, env=env)
