@@ -140,8 +140,8 @@ def listening(port: int) -> bool:
 def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
     """The README's cluster command, against a head node started here (``ray start --head``), by its
     GCS address (the one ``ray start`` prints for joining): the job runs on that cluster's worker and
-    completes. (Its Ray Client address, ``ray://``, spawns a client server per driver, which once failed
-    to start in CI; that form was tried by hand.)"""
+    completes. (Its Ray Client address, ``ray://``, spawns a client server per driver, which failed to
+    start in CI and, by hand with Ray 2.61, whenever token authentication was on: the README says so.)"""
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     gcs, client = free_port(), free_port()  # its own client-server port too, so a default one in use cannot clash
     # Its own temp dir (short: Ray's socket paths must fit 107 bytes), so that its address file, which
