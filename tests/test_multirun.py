@@ -153,20 +153,21 @@ def test_a_grid_on_an_existing_ray_cluster_named_by_ray_address(tmp_path):
     token.write_text(secrets.token_hex(32))
     env = {**ENV, "RAY_AUTH_TOKEN_PATH": str(token)}
     head_log = tmp_path / "head.log"
-    head = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "ray"), "start", "--head", "--block",
-                             "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}", f"--temp-dir={temp}",
-                             "--include-dashboard=false", "--disable-usage-stats"],
-                            stdout=head_log.open("w"), stderr=subprocess.STDOUT, start_new_session=True, env=env)
+    with head_log.open("w") as log:  # the head writes to its own copy of the descriptor
+        head = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "ray"), "start", "--head", "--block",
+                                 "--num-cpus=1", f"--port={gcs}", f"--ray-client-server-port={client}",
+                                 f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats"],
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
     try:
         sweep = tmp_path / "multirun"
-        env["RAY_ADDRESS"] = f"127.0.0.1:{gcs}"
         deadline = time.monotonic() + 120
         while not listening(gcs) and head.poll() is None and time.monotonic() < deadline:  # the head takes some seconds to start
             time.sleep(1)
         assert head.poll() is None and listening(gcs), head_log.read_text()[-2000:]
         result = subprocess.run([sys.executable, "-m", "dacan_jax.train", "-m", "hydra/launcher=ray",
                                  "+hydra.launcher.ray.remote.num_cpus=1", "seed=0", *TINY, f"hydra.sweep.dir={sweep}"],
-                                capture_output=True, text=True, timeout=600, env=env)
+                                capture_output=True, text=True, timeout=600,
+                                env={**env, "RAY_ADDRESS": f"127.0.0.1:{gcs}"})
         assert result.returncode == 0, (result.stdout + result.stderr)[-3000:]
         (run,) = [p for p in sweep.iterdir() if p.is_dir()]
         assert checkpoint_steps(run) == [100, 150]
