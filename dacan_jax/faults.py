@@ -37,8 +37,13 @@ class EngineFailure(RuntimeError):
     finished episode between them."""
 
 
-class Stopped(Exception):
-    """A stop signal arrived while there was nothing to save (start-up, evaluation)."""
+class Stopped(BaseException):
+    """A stop signal arrived while there was nothing to save (start-up, evaluation).
+
+    A :class:`BaseException`, as :class:`KeyboardInterrupt` is: the signal can land inside any code,
+    and libraries' ``except Exception`` would otherwise catch it and raise something else (OmegaConf
+    raises a new exception of the same type with its key appended to the message; our own checks
+    would report a stop during a restore as a corrupted checkpoint)."""
 
     def __init__(self, signal_name: str):
         super().__init__(signal_name)

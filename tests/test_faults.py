@@ -119,6 +119,32 @@ def test_sigint_while_starting_up_exits_cleanly(tmp_path):
     assert gone([p for p in children if "vizdoom" in " ".join(p.cmdline())] + engines_of(proc.pid))
 
 
+def test_a_signal_landing_inside_a_library_still_stops_with_its_name():
+    """A real SIGINT delivered while OmegaConf is reading a config value (as when the trainer reads its
+    config at start-up): the library's ``except Exception`` must not catch the stop and raise something
+    else of its own (the stop's name lost in its message, as CI once saw)."""
+    from omegaconf import OmegaConf
+
+    from dacan_jax import faults
+
+    def interrupted():
+        os.kill(os.getpid(), signal.SIGINT)  # the handler runs in this thread, inside OmegaConf's resolution
+        time.sleep(5)
+        return 0.15
+
+    OmegaConf.register_new_resolver("interrupted_read", interrupted, replace=True)
+    signals = faults.StopSignals(immediate=True)
+    try:
+        cfg = OmegaConf.create({"agent": {"noise": {"ou_theta": "${interrupted_read:}"}}})
+        with pytest.raises(faults.Stopped) as stop:
+            cfg.agent.noise.ou_theta
+    finally:
+        signals.restore()
+        OmegaConf.clear_resolver("interrupted_read")
+    assert stop.value.signal_name == "SIGINT"
+    assert faults.exit_code(stop.value.signal_name) == 130
+
+
 def test_sigkill_leaves_no_engine_behind(tmp_path):
     run_dir = tmp_path / "run"
     proc = trainer("train.total_steps=100000", *TINY, f"hydra.run.dir={run_dir}")
