@@ -253,8 +253,10 @@ class HybridDoomEnv(gym.Env):
         known = faults.child_pids("vizdoom")
         with faults.shielded():  # Ctrl-C reaches the trainer, which ends the engine itself
             game.init()
-        self.engine_pids = faults.child_pids("vizdoom") - known
-        faults.EngineWatchdog.register(self.engine_pids)
+            # Still shielded: a signal that came during init stops the trainer only once the
+            # watchdog knows this engine, so that it ends it even if this constructor never returns.
+            self.engine_pids = faults.child_pids("vizdoom") - known
+            faults.EngineWatchdog.register(self.engine_pids)
         return game
 
     def _restart_engine(self, error: Exception) -> None:
