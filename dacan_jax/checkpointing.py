@@ -69,6 +69,17 @@ def checkpoint_steps(run_dir: Path) -> list[int]:
     return sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
 
 
+def checkpoint_meta(run_dir: Path, step: int) -> dict:
+    """The host counters of checkpoint ``step`` (``env_step``, ``episodes``, ...), read as JSON without
+    orbax or JAX; {} where they cannot be read."""
+    import json
+
+    try:
+        return json.loads((Path(run_dir) / "checkpoints" / str(step) / "meta" / "metadata").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 class Checkpointer:
     """orbax ``CheckpointManager`` over the training state, the replay buffer and host counters."""
 

@@ -76,6 +76,8 @@ AGENT_SCHEMAS = {f"{name}{suffix}": agent_schema(name, preset(), f"{name.title()
 @dataclass
 class TrainConf:
     total_steps: int = 100_000
+    # Stop after this many finished episodes (the thesis's budget: 2,500), or at total_steps if that comes first.
+    total_episodes: Optional[int] = None
     learning_starts: int = 5_000
     train_freq: int = 4
     batch_size: int = 32  # section 10
@@ -170,6 +172,8 @@ def validate(cfg: Config) -> None:
                         ("train.max_nonfinite_updates", t.max_nonfinite_updates)):
         if value < 1:
             raise ValueError(f"{name}={value}; it must be a positive integer")
+    if t.total_episodes is not None and t.total_episodes < 1:
+        raise ValueError(f"train.total_episodes={t.total_episodes}; it must be a positive integer (or null: no episode budget)")
     if cfg.seed < 0:
         raise ValueError(f"seed={cfg.seed}; it must be an integer >= 0")
     if cfg.logger not in LOGGERS:

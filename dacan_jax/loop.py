@@ -41,6 +41,12 @@ class Schedule:
     log_every_updates: int = 100
     checkpoint_every: int = 0  # 0: never (Callbacks.on_checkpoint is not called)
     reward_scale: float = 1.0  # rewards are stored scaled; returns are reported raw
+    total_episodes: int | None = None  # stop after this many finished episodes too (None: steps only)
+
+    def finished(self, position: "Position") -> bool:
+        """Whether a run at ``position`` has used its budget: ``total_steps``, or ``total_episodes`` when set."""
+        return position.step >= self.total_steps or (
+            self.total_episodes is not None and position.episodes >= self.total_episodes)
 
 
 @dataclasses.dataclass
@@ -207,7 +213,8 @@ class Learner:
 
 def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams, schedule: Schedule,
              callbacks: Callbacks | None = None, start: Position | None = None) -> LoopResult:
-    """Act, store and learn until ``schedule.total_steps`` agent steps; returns the new state.
+    """Act, store and learn until ``schedule.total_steps`` agent steps, or until the
+    ``schedule.total_episodes``-th finished episode where that is set; returns the new state.
 
     ``envs``: N environments with ``.envs``, ``len()`` and ``step(actions) -> [(obs, r, term, trunc,
     info)]`` (:class:`~dacan_jax.envs.vector.ThreadedEnvs`, or :class:`SingleEnv`); with several,
@@ -253,10 +260,11 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     total_steps, train_freq, batch_size = schedule.total_steps, schedule.train_freq, schedule.batch_size
     learning_starts, log_every, checkpoint_every = schedule.learning_starts, schedule.log_every_updates, schedule.checkpoint_every
     reward_scale = schedule.reward_scale
+    total_episodes = schedule.total_episodes if schedule.total_episodes is not None else float("inf")
     step, updates = position.step, position.updates
     rate_step, rate_time = step, time.perf_counter()
     result = LoopResult(None, position, returns, lengths)
-    while step < total_steps:
+    while step < total_steps and position.episodes < total_episodes:
         action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
         discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
         if not np.isfinite(continuous).all():  # finite updates can still diverge (a learning rate far too large)
@@ -274,7 +282,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
             callbacks.on_action(np.concatenate([a_c for _, a_c in env_actions]))
         done_envs = []
         for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
-            if step >= total_steps:
+            if step >= total_steps or position.episodes >= total_episodes:
                 break  # the last step's other engines: their transitions would overshoot the budget
             add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale, terminated, truncated,
                    newest_frame(next_obs))

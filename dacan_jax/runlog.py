@@ -185,3 +185,41 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(png_path, dpi=100)
     plt.close(fig)
+
+
+def code_version() -> dict:
+    """The code a run is made with: the git commit of the checkout ``dacan_jax`` is imported from
+    (``dirty`` when tracked files differ from it), else only the package version."""
+    import subprocess
+
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        package = version("dacan_jax")
+    except PackageNotFoundError:
+        package = None
+    where = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "-C", str(where), "rev-parse", "HEAD"], capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip()
+        dirty = bool(subprocess.run(["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=10, check=True).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = None, None
+    return {"commit": commit, "dirty": dirty, "package_version": package}
+
+
+def record_provenance(run_dir: Path, seeding: int, from_step: int) -> None:
+    """Append to ``RUN_DIR/provenance.json`` which code and seeding version made the run from
+    agent step ``from_step`` on (one entry for a fresh run, one more for each resume)."""
+    import datetime
+    import json
+
+    path = Path(run_dir) / "provenance.json"
+    try:
+        entries = json.loads(path.read_text())
+    except (OSError, ValueError):
+        entries = []
+    entries.append({**code_version(), "seeding": int(seeding), "from_step": int(from_step),
+                    "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")})
+    path.write_text(json.dumps(entries, indent=2) + "\n")

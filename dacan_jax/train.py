@@ -29,13 +29,14 @@ import numpy as np
 import yaml
 
 from dacan_jax import seeding
-from dacan_jax.checkpointing import Checkpointer, checkpoint_steps, saved_seeding
+from dacan_jax.checkpointing import Checkpointer, checkpoint_meta, checkpoint_steps, saved_seeding
 from dacan_jax.errors import RunFailed, UsageError
 from dacan_jax.runlog import (
     LOGGED_METRICS,
     Diagnostics,
     MetricsLog,
     plot_learning_curve,
+    record_provenance,
 )
 from dacan_jax.seeding import SeedStreams
 
@@ -154,6 +155,20 @@ def check_composition(argv: list[str]):
         raise UsageError(f"{(str(error).splitlines() or [''])[0]}: {first}" if cause is not error else first) from None
 
 
+def finished_budget(run_dir: Path, steps: list[int], train_cfg) -> str | None:
+    """Why the run in ``run_dir`` (its checkpoint ``steps``) has used the budget of ``train_cfg``, or None:
+    its newest checkpoint is at ``total_steps``, or holds ``total_episodes`` finished episodes."""
+    if not steps:
+        return None
+    if steps[-1] >= train_cfg.total_steps:
+        return f"checkpoint {steps[-1]} of train.total_steps={train_cfg.total_steps}"
+    if train_cfg.total_episodes is not None:
+        episodes = checkpoint_meta(run_dir, steps[-1]).get("episodes", 0)
+        if episodes >= train_cfg.total_episodes:
+            return f"checkpoint {steps[-1]} holds {episodes} episodes of train.total_episodes={train_cfg.total_episodes}"
+    return None
+
+
 def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     """Train as ``cfg`` says, into ``run_dir``; the exit code (0, or 130 / 143 when stopped by
     SIGINT / SIGTERM after saving). ``signals``: a :class:`dacan_jax.faults.StopSignals` already
@@ -214,6 +229,7 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
             except Exception as error:  # a corrupted or incompatible checkpoint
                 raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
                                  f"{str(error).splitlines()[0] if str(error) else ''}") from None
+        record_provenance(run_dir, streams.version, int(meta["env_step"]))
         return run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming, streams)
     finally:
         if envs is not None:
@@ -261,7 +277,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     schedule = Schedule(total_steps=int(cfg.train.total_steps), learning_starts=learning_starts,
                         train_freq=int(cfg.train.train_freq), batch_size=int(cfg.train.batch_size),
                         log_every_updates=int(cfg.train.log_every_updates),
-                        checkpoint_every=int(cfg.checkpoint.every_steps), reward_scale=float(cfg.env.reward_scale))
+                        checkpoint_every=int(cfg.checkpoint.every_steps), reward_scale=float(cfg.env.reward_scale),
+                        total_episodes=None if cfg.train.total_episodes is None else int(cfg.train.total_episodes))
     diagnostics = Diagnostics(agent, [buffer] if len(envs) == 1 else buffer.buffers,
                               float(getattr(agent.config, "gamma", 0.99)), streams.diagnostics_seed())
     watch = NonFiniteWatch(int(cfg.train.max_nonfinite_updates))
@@ -322,12 +339,21 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         if not sys.stdout.isatty():
             print(line, flush=True)
 
+    by_episodes = schedule.total_episodes is not None  # the bar counts what the budget counts
+
+    def on_step(step: int) -> None:
+        progress.update(task, completed=position.episodes if by_episodes else step)
+
     callbacks = Callbacks(on_action=diagnostics.on_action, on_episode=on_episode, on_update=watch.push, on_log=on_log,
-                          on_checkpoint=save, on_step=lambda step: progress.update(task, completed=step),
+                          on_checkpoint=save, on_step=on_step,
                           should_stop=lambda: signals.requested is not None)
     try:
         with signals.deferred(), Progress(*columns, disable=not sys.stdout.isatty()) as progress:
-            task = progress.add_task(title, total=schedule.total_steps, completed=position.step, info="")
+            if by_episodes:
+                task = progress.add_task(f"{title}, episodes", total=schedule.total_episodes, completed=position.episodes,
+                                         info="")
+            else:
+                task = progress.add_task(title, total=schedule.total_steps, completed=position.step, info="")
             result = run_loop(envs, agent, learner, buffer, streams, schedule, callbacks, position)
             final_saved = save(position.step) if result.state_is_sound else False
     except NonFiniteUpdates as error:
@@ -404,9 +430,9 @@ def main(signals=None) -> int:
             resume = False
             if multirun:  # rerunning the grid: finished runs are skipped, unfinished ones resumed
                 done = checkpoint_steps(run_dir)
-                if done and done[-1] >= cfg.train.total_steps:
-                    print(f"skipping {run_dir}: finished (checkpoint {done[-1]} of train.total_steps={cfg.train.total_steps})",
-                          flush=True)
+                finished = finished_budget(run_dir, done, cfg.train)
+                if finished:
+                    print(f"skipping {run_dir}: finished ({finished})", flush=True)
                     codes.append(0)
                     return
                 resume = bool(done)

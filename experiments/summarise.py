@@ -1,4 +1,5 @@
-"""Summarise a finished run into ``experiments/results/<name>/``: ``python experiments/summarise.py RUN_DIR NAME``.
+"""Summarise a finished run into ``experiments/results/<name>/``: ``python experiments/summarise.py RUN_DIR NAME [OUT]``
+(``OUT/<name>/`` instead where given).
 
 Copies the run's ``metrics.csv``, ``learning_curve.png``, composed config and the newest evaluation (JSON and
 video, if any), and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
@@ -43,12 +44,16 @@ def summarise(run_dir: Path) -> dict:
             "std_kills": round(float(np.std([float(r["kills"]) for r in last])), 3),
         },
         "first_100_episodes_mean_kills": round(float(np.mean([float(r["kills"]) for r in episodes[:100]])), 3),
+        # which code and seeding version made each part of the run (train writes it; absent in older runs)
+        "provenance": (json.loads((run_dir / "provenance.json").read_text())
+                       if (run_dir / "provenance.json").exists() else None),
+        "seeding": int(meta.get("seeding", 1)),
     }
 
 
 def main() -> None:
     run_dir, name = Path(sys.argv[1]), sys.argv[2]
-    out = Path(__file__).parent / "results" / name
+    out = Path(sys.argv[3]) / name if len(sys.argv) > 3 else Path(__file__).parent / "results" / name
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(run_dir)
     evaluations = sorted((run_dir / "evaluation").glob("step_*.json"), key=lambda p: int(p.stem.split("_")[1]))

@@ -8,7 +8,7 @@ hydra:
   run:
     dir: runs/${hydra:runtime.choices.experiment}/${now:%Y-%m-%d_%H-%M-%S}
   # -m: each job in runs/multirun/<its overrides>, e.g. runs/multirun/agent=ddqn,seed=1; the budget is left out of
-  # the name, so rerunning the grid with a larger train.total_steps extends its runs.
+  # the name, so rerunning the grid with a larger train.total_steps (or train.total_episodes) extends its runs.
   sweep:
     dir: runs/multirun
     subdir: ${hydra:job.override_dirname}
@@ -16,4 +16,4 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [train.total_steps, hydra.sweep.dir]
+        exclude_keys: [train.total_steps, train.total_episodes, hydra.sweep.dir]

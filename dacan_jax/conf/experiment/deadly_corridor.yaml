@@ -6,3 +6,7 @@ env:
   # DDQN's turns (section 6): offsets {-8, -4, -2, 2, 4, 8} degrees, each with NoOp (union: 4 + 6 actions)
   discretised_turns: [-8, -4, -2, 2, 4, 8]
   render_hud: true  # the scenario's status bar (health, ammo) in the frames; the paper: not said
+  # Rewards enter the replay buffer times 0.01, for every agent (returns are reported raw): the scenario's returns
+  # run to ~2,000 (distance toward the vest, -100 at death), and 0.01 keeps the TD targets near 1. The one Deadly
+  # Corridor run that learned steadily used it. The paper does not scale rewards (README, Faithfulness).
+  reward_scale: 0.01

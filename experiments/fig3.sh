@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# Figure 3 (Deadly Corridor, 2,500 episodes a run, 250,000 agent steps at most), run by run, in two lanes that
+# share the machine: `bash experiments/fig3.sh A` and `bash experiments/fig3.sh B`, each in the background.
+#
+# Each run trains into $RUNS/<name>, is evaluated greedily (20 episodes) and is summarised into
+# $RESULTS/<name>/ (experiments/summarise.py). A run whose results folder holds a summary.json is skipped, and
+# one with a checkpoint in $RUNS resumes from it, so rerunning a lane goes on where it stopped.
+# Run from a checkout of a fixed commit (git worktree add ../exp <commit>); RESULTS may point into another one.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${RUNS:-runs/fig3_deadly_corridor}
+RESULTS=${RESULTS:-experiments/results/fig3_deadly_corridor}
+BUDGET=(train.total_episodes=2500 train.total_steps=250000)
+mkdir -p "$RUNS" "$RESULTS"
+
+run() {  # run NAME OVERRIDES...
+  local name=$1; shift
+  local dir=$RUNS/$name
+  if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
+  if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
+    python -m dacan_jax.train "resume=$dir" || return
+  else
+    python -m dacan_jax.train experiment=deadly_corridor "$@" "${BUDGET[@]}" "hydra.run.dir=$dir" || return
+  fi
+  python -m dacan_jax.evaluate "run=$dir" episodes=20 && python experiments/summarise.py "$dir" "$name" "$RESULTS"
+}
+
+case "${1:-}" in
+  A)
+    run dacan_seed0 agent=dacan seed=0
+    run ddpg_seed0 agent=ddpg seed=0
+    run dacan_seed1 agent=dacan seed=1
+    run nnc_seed0 agent=nnc seed=0
+    run dacan_seed2 agent=dacan seed=2
+    run dacan_paper_seed0 agent=dacan_paper seed=0
+    run dacan_seed3 agent=dacan seed=3
+    run dacan_seed4 agent=dacan seed=4
+    run ddpg_seed1 agent=ddpg seed=1
+    run nnc_seed1 agent=nnc seed=1
+    run dacan_paper_seed1 agent=dacan_paper seed=1
+    run ddpg_seed2 agent=ddpg seed=2
+    run nnc_seed2 agent=nnc seed=2
+    run dacan_paper_seed2 agent=dacan_paper seed=2
+    ;;
+  B)
+    run ddqn_seed0 agent=ddqn seed=0
+    run maddpg_seed0 agent=maddpg seed=0
+    run ddqn_seed1 agent=ddqn seed=1
+    run hybrid_sac_seed0 agent=hybrid_sac seed=0
+    run ddqn_seed2 agent=ddqn seed=2
+    run ddqn_seed3 agent=ddqn seed=3
+    run ddqn_seed4 agent=ddqn seed=4
+    run maddpg_seed1 agent=maddpg seed=1
+    run hybrid_sac_seed1 agent=hybrid_sac seed=1
+    run maddpg_seed2 agent=maddpg seed=2
+    run hybrid_sac_seed2 agent=hybrid_sac seed=2
+    # Algorithm 1's schedule (an update every agent step from the 32nd), once, to measure what the schedule does
+    run dacan_paper_algorithm1_seed0 agent=dacan_paper seed=0 train.train_freq=1 train.learning_starts=32
+    ;;
+  *) echo "usage: bash experiments/fig3.sh A|B" >&2; exit 2 ;;
+esac
