@@ -12,16 +12,19 @@ value), each such group named by the values in which it differs from the other g
 experiment and agent (so runs made before a default changed are told apart).
 For each group the report gives
 
-- learning curves: the mean over seeds of each run's mean of the last 100 training episodes, on a
-  common grid of agent steps, with a 95% confidence band (Student's t over seeds; with fewer than 3
-  seeds, the seeds' range); kills on Defend The Center, the return elsewhere;
+- learning curves: the mean over seeds of each run's mean of the last 100 training episodes, against
+  episodes (the thesis's axis) and against agent steps, with a 95% band (Student's t over seeds; with
+  fewer than 3 seeds, the seeds' range); kills on Defend The Center, the return elsewhere;
 - the final greedy evaluation of each seed (the newest ``evaluation/step_*.json``; a run directory
-  without one is evaluated first, ``--episodes`` greedy episodes, unless ``--no-evaluate``), and over
-  seeds their mean, interquartile mean (IQM, Agarwal et al. 2021) and 95% percentile-bootstrap
-  confidence intervals of both (10,000 resamples of the seeds; with a single task the stratified
-  bootstrap is this one);
+  without one is evaluated first, ``--episodes`` greedy episodes, unless ``--no-evaluate``) and the
+  mean of its last 100 training episodes, and over seeds of each: the mean, the interquartile mean
+  (IQM) and their 95% percentile-bootstrap intervals from rliable (:mod:`dacan_jax.stats`), and the
+  95% t-interval of the mean beside them, since a bootstrap over fewer than 5 seeds covers less than
+  it says (marked in the table);
+- each group against ``--reference`` (DACAN's defaults) of its experiment: the difference of the means
+  with Welch's t-test and an exact permutation test (scipy), their p-values printed;
 
-and writes ``report.md`` (the table), ``report.json`` and ``learning_curves_<experiment>.png`` to ``--out``.
+and writes ``report.md`` (the tables), ``report.json`` and ``learning_curves_<experiment>.png`` to ``--out``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from dacan_jax.stats import MIN_SEEDS_FOR_BOOTSTRAP, compare, summary, t_interval
 
 IGNORED_OVERRIDES = ("seed=", "hydra.", "resume=", "experiment=", "agent=", "train.total_steps=")
 
@@ -130,39 +135,6 @@ def trailing_mean_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray,
     return out
 
 
-def t_interval(samples: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of the 95% Student-t interval of the mean along ``axis``; the mean itself for one sample."""
-    from scipy import stats
-
-    n = samples.shape[axis]
-    mean = samples.mean(axis=axis)
-    if n < 2:
-        return mean, mean
-    half = stats.t.ppf(0.975, n - 1) * samples.std(axis=axis, ddof=1) / np.sqrt(n)
-    return mean - half, mean + half
-
-
-def iqm(scores: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50% of the scores, the ends weighted by the fraction
-    of them inside the quartiles (as scipy's trimmed mean over a continuous quantile range)."""
-    scores = np.sort(np.asarray(scores, dtype=np.float64))
-    n = len(scores)
-    # Each score covers [i/n, (i+1)/n) of the distribution; weight it by its overlap with [0.25, 0.75).
-    lo, hi = np.arange(n) / n, np.arange(1, n + 1) / n
-    weights = np.clip(np.minimum(hi, 0.75) - np.maximum(lo, 0.25), 0.0, None)
-    return float(np.sum(weights * scores) / np.sum(weights))
-
-
-def bootstrap_ci(scores: np.ndarray, statistic, resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of ``statistic`` over resampled scores (seeds)."""
-    scores = np.asarray(scores, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    draws = rng.integers(0, len(scores), (resamples, len(scores)))
-    values = np.array([statistic(scores[d]) for d in draws])
-    low, high = np.percentile(values, [2.5, 97.5])
-    return float(low), float(high)
-
-
 def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
     """Runs by (experiment, agent), or by (experiment, agent, what sets the config apart) for ``config``.
     Two runs share a group when they agree on every key both have: a run saved before a field existed
@@ -194,28 +166,68 @@ def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
     return named
 
 
+def episode_curve(values: np.ndarray, grid: np.ndarray, window: int = 100) -> np.ndarray:
+    """At each episode number of ``grid`` (from 1), the mean of that episode and the ``window`` - 1 before it."""
+    return np.array([values[max(0, k - window):k].mean() for k in grid])
+
+
+def band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+    """The 95% t-interval over seeds (rows); with fewer than 3 seeds their range, since Student's t with one
+    degree of freedom spans +-12.7 standard errors and says less than the two seeds themselves."""
+    if len(curves) >= 3:
+        low, high = t_interval(curves)
+        return low, high, "95% t-interval"
+    return curves.min(0), curves.max(0), "range of the seeds"
+
+
 def summarise_group(runs: list[Run], points: int = 50) -> dict:
     runs = sorted(runs, key=lambda r: r.seed)
     last = min(int(r.steps[-1]) for r in runs if len(r.steps))
     grid = np.linspace(last / points, last, points).round().astype(int)
     curves = np.stack([trailing_mean_curve(r.steps, r.metric, grid) for r in runs])
-    # Student's t with one degree of freedom spans +-12.7 standard errors: with two seeds the band is
-    # their range instead, which says more.
-    low, high = t_interval(curves) if len(runs) >= 3 else (curves.min(0), curves.max(0))
+    low, high, how = band(curves)
+    episodes = min(len(r.metric) for r in runs)
+    episode_grid = np.unique(np.linspace(max(1, episodes / points), episodes, points).round().astype(int))
+    by_episode = np.stack([episode_curve(r.metric, episode_grid) for r in runs])
+    e_low, e_high, e_how = band(by_episode)
     greedy = np.array([r.greedy for r in runs if r.greedy is not None])
+    training = np.array([float(r.metric[-100:].mean()) for r in runs])
     out = {
         "seeds": [r.seed for r in runs],
         "runs": [r.path.name for r in runs],
         "agent_steps": [r.agent_steps for r in runs],
+        "episodes": [int(len(r.metric)) for r in runs],
         "curve": {"steps": grid.tolist(), "mean": curves.mean(0).tolist(), "low": low.tolist(), "high": high.tolist(),
-                  "band": "95% t-interval" if len(runs) >= 3 else "range of the seeds", "per_seed": curves.tolist()},
-        "training_last_100": [float(r.metric[-100:].mean()) for r in runs],
+                  "band": how, "per_seed": curves.tolist()},
+        "curve_by_episode": {"episodes": episode_grid.tolist(), "mean": by_episode.mean(0).tolist(),
+                             "low": e_low.tolist(), "high": e_high.tolist(), "band": e_how,
+                             "per_seed": by_episode.tolist()},
+        "training_last_100": training.tolist(),
+        "training_last_100_stats": summary(training),
         "greedy_per_seed": [r.greedy for r in runs],
     }
     if len(greedy):
-        out["greedy"] = {"mean": float(greedy.mean()), "iqm": iqm(greedy),
-                         "mean_ci95": bootstrap_ci(greedy, np.mean), "iqm_ci95": bootstrap_ci(greedy, iqm)}
+        out["greedy"] = summary(greedy)
     return out
+
+
+def comparisons(groups: dict, reference: str) -> list[dict]:
+    """Each group against the ``reference`` agent's group (its defaults) of the same experiment: greedy scores
+    and the last 100 training episodes, by Welch's t and a permutation test (:func:`dacan_jax.stats.compare`)."""
+    rows = []
+    for key, s in groups.items():
+        ref = next((k for k in groups if k[0] == key[0] and k[1] == reference and not "".join(k[2:])), None)
+        if ref is None or ref == key:
+            continue
+        r = groups[ref]
+        row = {"experiment": key[0], "a": " ".join(ref[1:]).strip(), "b": " ".join(key[1:]).strip(),
+               "training_last_100": compare(r["training_last_100"], s["training_last_100"])}
+        a = [g for g in r["greedy_per_seed"] if g is not None]
+        b = [g for g in s["greedy_per_seed"] if g is not None]
+        if a and b:
+            row["greedy"] = compare(a, b)
+        rows.append(row)
+    return rows
 
 
 def plot(groups: dict, out: Path) -> list[Path]:
@@ -226,18 +238,19 @@ def plot(groups: dict, out: Path) -> list[Path]:
 
     written = []
     for experiment in sorted({key[0] for key in groups}):
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        for key, summary in groups.items():
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
+        for key, s in groups.items():
             if key[0] != experiment:
                 continue
-            curve = summary["curve"]
-            label = " ".join(key[1:]).strip() + f" ({len(summary['seeds'])} seeds)"
-            line, = ax.plot(curve["steps"], curve["mean"], label=label + f", band: {curve['band']}")
-            ax.fill_between(curve["steps"], curve["low"], curve["high"], alpha=0.2, color=line.get_color())
-        ax.set_xlabel("agent steps")
-        ax.set_ylabel(f"{metric_name(experiment)}, mean of the last 100 training episodes")
-        ax.set_title(f"{experiment}: mean over seeds")
-        ax.legend(fontsize=6)
+            label = " ".join(key[1:]).strip() + f" ({len(s['seeds'])} seeds; band: {s['curve']['band']})"
+            for ax, curve, x in ((axes[0], s["curve_by_episode"], "episodes"), (axes[1], s["curve"], "steps")):
+                line, = ax.plot(curve[x], curve["mean"], label=label)
+                ax.fill_between(curve[x], curve["low"], curve["high"], alpha=0.2, color=line.get_color())
+        axes[0].set_xlabel("episodes (the thesis's axis)")
+        axes[1].set_xlabel("agent steps")
+        axes[0].set_ylabel(f"{metric_name(experiment)}, mean of the last 100 training episodes")
+        fig.suptitle(f"{experiment}: mean over seeds")
+        axes[1].legend(fontsize=6)
         fig.tight_layout()
         path = out / f"learning_curves_{experiment}.png"
         fig.savefig(path, dpi=110)
@@ -246,18 +259,55 @@ def plot(groups: dict, out: Path) -> list[Path]:
     return written
 
 
-def markdown(groups: dict) -> str:
-    lines = ["| experiment | agent | config | seeds | agent steps | greedy per seed | greedy mean [95% CI] | "
-             "greedy IQM [95% CI] | training, last 100 (mean over seeds) |", "|---|---|---|---|---|---|---|---|---|"]
+def interval(pair) -> str:
+    return f"[{pair[0]:.2f}, {pair[1]:.2f}]"
+
+
+def stats_cells(st: dict | None) -> str:
+    """mean [bootstrap] [t] | IQM [bootstrap] as table cells; a bootstrap over too few seeds is starred."""
+    if not st:
+        return "- | -"
+    star = "" if st["bootstrap_reliable"] else "*"
+    return (f"{st['mean']:.2f} {interval(st['mean_bootstrap95'])}{star} t {interval(st['mean_t95'])} | "
+            f"{st['iqm']:.2f} {interval(st['iqm_bootstrap95'])}{star}")
+
+
+def p_value(x: float) -> str:
+    return "-" if np.isnan(x) else f"{x:.3f}"
+
+
+def markdown(groups: dict, reference: str = "dacan") -> str:
+    lines = ["| experiment | agent | config | seeds | agent steps | episodes | greedy per seed | greedy mean "
+             "[bootstrap 95%] t [t 95%] | greedy IQM [bootstrap 95%] | training last 100, per seed | training mean "
+             "[bootstrap 95%] t [t 95%] | training IQM [bootstrap 95%] |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    few = False
     for key, s in groups.items():
         overrides = key[2] if len(key) > 2 else ""  # what sets this group apart
         per_seed = ", ".join("-" if g is None else f"{g:.2f}" for g in s["greedy_per_seed"])
-        g = s.get("greedy")
-        mean = f"{g['mean']:.2f} [{g['mean_ci95'][0]:.2f}, {g['mean_ci95'][1]:.2f}]" if g else "-"
-        iq = f"{g['iqm']:.2f} [{g['iqm_ci95'][0]:.2f}, {g['iqm_ci95'][1]:.2f}]" if g else "-"
+        training = ", ".join(f"{t:.2f}" for t in s["training_last_100"])
+        few = few or len(s["seeds"]) < MIN_SEEDS_FOR_BOOTSTRAP
         steps = "/".join(f"{x:,}" for x in sorted(set(s["agent_steps"])))
-        lines.append(f"| {key[0]} | {key[1]} | {overrides or '(defaults)'} | {len(s['seeds'])} | {steps} | {per_seed} | "
-                     f"{mean} | {iq} | {np.mean(s['training_last_100']):.2f} |")
+        episodes = "/".join(f"{x:,}" for x in sorted(set(s["episodes"])))
+        lines.append(f"| {key[0]} | {key[1]} | {overrides or '(defaults)'} | {len(s['seeds'])} | {steps} | {episodes} | "
+                     f"{per_seed} | {stats_cells(s.get('greedy'))} | {training} | "
+                     f"{stats_cells(s['training_last_100_stats'])} |")
+    if few:
+        lines += ["", f"\\* fewer than {MIN_SEEDS_FOR_BOOTSTRAP} seeds: a percentile bootstrap over n seeds resamples only "
+                  "those n scores, so its interval lies within their range (for 3 seeds it is the range, whose coverage "
+                  "is about 75%, not 95%; for 2, about 50%). Read the t-interval beside it."]
+    rows = comparisons(groups, reference)
+    if rows:
+        lines += ["", f"Each group against {reference} (defaults) of its experiment: difference of the means "
+                  f"({reference} minus the other), Welch's t-test and an exact two-sided permutation test of the "
+                  "difference of means (scipy).", "",
+                  "| experiment | against | greedy difference | Welch p | permutation p | training difference | Welch p "
+                  "| permutation p |", "|---|---|---|---|---|---|---|---|"]
+        for row in rows:
+            g, t = row.get("greedy"), row["training_last_100"]
+            greedy = (f"{g['difference']:+.2f} | {p_value(g['welch_p'])} | {p_value(g['permutation_p'])}" if g
+                      else "- | - | -")
+            lines.append(f"| {row['experiment']} | {row['b']} | {greedy} | {t['difference']:+.2f} | "
+                         f"{p_value(t['welch_p'])} | {p_value(t['permutation_p'])} |")
     return "\n".join(lines) + "\n"
 
 
@@ -305,6 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="report", help="directory for report.md, report.json and the figures")
     parser.add_argument("--group-by", choices=("agent", "config"), default="agent")
     parser.add_argument("--episodes", type=int, default=20, help="greedy episodes for a run without an evaluation")
+    parser.add_argument("--reference", default="dacan", help="the agent every other group is tested against")
     parser.add_argument("--no-evaluate", action="store_true", help="never run an evaluation")
     parser.add_argument("--status", action="store_true",
                         help="print where each run stands (checkpoint, budget, state) and nothing else")
@@ -332,9 +383,11 @@ def main(argv: list[str] | None = None) -> int:
     groups = {key: summarise_group(group) for key, group in group_runs(runs, args.group_by).items()}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = markdown(groups)
+    table = markdown(groups, args.reference)
     (out / "report.md").write_text(table)
-    (out / "report.json").write_text(json.dumps({" | ".join(k): v for k, v in groups.items()}, indent=1) + "\n")
+    report = {" | ".join(k): v for k, v in groups.items()}
+    report["comparisons"] = comparisons(groups, args.reference)
+    (out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
     figures = plot(groups, out)
     print(table, end="")
     print("wrote " + ", ".join(str(p) for p in [out / "report.md", out / "report.json", *figures]))

@@ -54,6 +54,23 @@ def test_a_grid_runs_every_job_and_a_rerun_skips_finished_and_resumes_unfinished
     assert checkpoint_steps(runs[1]) == [100, 150]
 
 
+def test_a_grid_with_an_episode_budget_skips_a_run_that_has_it_and_extends_it_when_it_grows(tmp_path):
+    sweep = tmp_path / "multirun"
+    grid = ("experiment=deadly_corridor", "seed=0", "train.total_steps=5000", *TINY[1:], f"hydra.sweep.dir={sweep}")
+    result = multirun(*grid, "train.total_episodes=2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    (run,) = [p for p in sweep.iterdir() if p.is_dir()]
+    assert "total_episodes" not in run.name and "total_steps" not in run.name  # budgets are left out of the name
+    (step,) = checkpoint_steps(run)
+    result = multirun(*grid, "train.total_episodes=2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"skipping {run}: finished (checkpoint {step} holds 2 episodes of train.total_episodes=2)" in result.stdout
+    result = multirun(*grid, "train.total_episodes=3")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert f"resuming {run} from checkpoint step {step}" in result.stdout and ", 3 episodes" in result.stdout
+    assert json.loads((run / "checkpoints" / str(checkpoint_steps(run)[-1]) / "meta" / "metadata").read_text())["episodes"] == 3
+
+
 def test_a_bad_value_in_any_job_is_one_line_before_any_job_starts(tmp_path):
     result = multirun("seed=0,-1", "agent=dacan,ddqn", f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=120)
     assert result.returncode == 2

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from dacan_jax.report import bootstrap_ci, iqm, t_interval, trailing_mean_curve
+from dacan_jax.report import episode_curve, trailing_mean_curve
+from dacan_jax.stats import bootstrap_ci, compare, iqm, summary, t_interval
 
 
 def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_center", n_step=1, budget=15_000):
@@ -27,20 +28,47 @@ def write_result(folder, agent, seed, kills, greedy, experiment="defend_the_cent
     (folder / "summary.json").write_text(json.dumps({"agent_steps": 100 * len(kills)}))
 
 
-def test_iqm_by_hand():
+def test_iqm_is_the_standard_trimmed_mean():
+    from scipy.stats import trim_mean
+
     assert iqm([10, 1, 3, 2]) == pytest.approx(2.5)  # the middle two of four
-    assert iqm([1, 2, 3, 4, 100]) == pytest.approx((0.15 * 2 + 0.2 * 3 + 0.15 * 4) / 0.5)  # fractional ends
+    assert iqm([1, 2, 3, 4, 100]) == pytest.approx(3.0)  # int(0.25 * 5) = 1 cut from each end: mean of 2, 3, 4
+    assert iqm([16.6, 12.55, 10.45]) == pytest.approx((16.6 + 12.55 + 10.45) / 3)  # 3 seeds: nothing is trimmed
     assert iqm([7.0]) == 7.0
+    rng = np.random.default_rng(0)
+    for n in (2, 3, 5, 8, 13):
+        scores = rng.normal(size=n)
+        assert iqm(scores) == pytest.approx(trim_mean(scores, 0.25))
 
 
 def test_bootstrap_and_t_intervals():
-    assert bootstrap_ci(np.array([3.0, 3.0, 3.0]), np.mean) == (3.0, 3.0)
-    low, high = bootstrap_ci(np.array([1.0, 2.0, 6.0]), np.mean)
-    assert 1.0 <= low < 3.0 < high <= 6.0  # within the range of the scores, around their mean
+    assert bootstrap_ci(np.array([3.0, 3.0, 3.0]), "mean") == (3.0, 3.0)
+    low, high = bootstrap_ci(np.array([1.0, 2.0, 6.0]), "mean")
+    assert low == pytest.approx(1.0) and high == pytest.approx(6.0)  # over 3 seeds the percentile interval is their range
+    low, high = bootstrap_ci(np.arange(20.0), "iqm")
+    assert 5.0 < low < 9.5 < high < 14.0  # around the IQM, within the range
     low, high = t_interval(np.array([2.0, 4.0]))
-    assert (low, high) == pytest.approx((3 - 12.7062 * 1.41421 / 1.41421, 3 + 12.7062))  # t(0.975, 1) s / sqrt(2)
+    assert (low, high) == pytest.approx((3 - 12.7062, 3 + 12.7062))  # t(0.975, 1) s / sqrt(2), s = sqrt(2)
+    st = summary([1.0, 2.0, 6.0])
+    assert st["mean"] == 3.0 and st["iqm"] == 3.0 and st["std"] == pytest.approx(np.sqrt(7.0))
+    assert not st["bootstrap_reliable"] and summary(np.arange(5.0))["bootstrap_reliable"]
     curve = trailing_mean_curve(np.array([10, 20, 30]), np.array([1.0, 2.0, 6.0]), np.array([5, 20, 35]), window=2)
     assert np.isnan(curve[0]) and curve[1] == 1.5 and curve[2] == 4.0
+    assert episode_curve(np.array([1.0, 2.0, 6.0]), np.array([1, 3]), window=2).tolist() == [1.0, 4.0]
+
+
+def test_comparison_tests_by_hand():
+    from scipy import stats
+
+    result = compare([4.0, 5.0, 6.0], [1.0, 2.0, 3.0])
+    # Welch: t = 3 / sqrt(1/3 + 1/3), df = (2/3)^2 / (2 (1/3)^2 / 2) = 4
+    t = 3 / np.sqrt(2 / 3)
+    assert result["difference"] == 3.0 and result["welch_t"] == pytest.approx(t)
+    assert result["welch_p"] == pytest.approx(2 * stats.t.sf(t, 4))
+    # exact permutation: of the 20 splits of the six scores into 3 + 3, two are as far apart as the one observed
+    assert result["permutation_p"] == pytest.approx(2 / 20)
+    assert np.isnan(compare([1.0], [2.0, 3.0])["welch_p"])
+    assert compare([2.0, 2.0], [2.0, 2.0])["permutation_p"] == 1.0
 
 
 def test_report_cli_groups_seeds_and_writes_table_and_figure(tmp_path):
@@ -56,11 +84,13 @@ def test_report_cli_groups_seeds_and_writes_table_and_figure(tmp_path):
     defaults = report["defend_the_center | dacan | agent.n_step=1"]
     assert defaults["seeds"] == [0, 1] and defaults["greedy_per_seed"] == [5.0, 7.0]
     assert defaults["greedy"]["mean"] == 6.0 and defaults["greedy"]["iqm"] == 6.0
-    assert 5.0 <= defaults["greedy"]["mean_ci95"][0] <= 6.0 <= defaults["greedy"]["mean_ci95"][1] <= 7.0
+    assert defaults["greedy"]["mean_bootstrap95"] == pytest.approx([5.0, 7.0])  # two seeds: their range
+    assert defaults["episodes"] == [150, 150] and defaults["curve_by_episode"]["mean"][-1] == 3.0
     assert defaults["curve"]["mean"][-1] == 3.0 and defaults["training_last_100"] == [2.0, 4.0]
     assert report["defend_the_center | dacan | agent.n_step=3"]["greedy"]["mean"] == 1.0
     table = (out / "report.md").read_text()
-    assert "| defend_the_center | dacan | agent.n_step=1 | 2 | 15,000 | 5.00, 7.00 | 6.00 [5.00, 7.00]" in table
+    assert "| defend_the_center | dacan | agent.n_step=1 | 2 | 15,000 | 150 | 5.00, 7.00 | 6.00 [5.00, 7.00]* t [" in table
+    assert "fewer than 5 seeds" in table
     assert "| defend_the_center | hybrid_sac | (defaults) | 1 |" in table
     assert (out / "learning_curves_defend_the_center.png").stat().st_size > 10_000
     bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "missing")], capture_output=True,

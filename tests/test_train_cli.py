@@ -210,6 +210,10 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["train.totl_steps=5"], "unknown key 'train.totl_steps'; valid keys in train: total_steps, learning_starts,"),
         (["agent.noise.kind=pink"], "unknown noise kind 'pink'; valid kinds: simplex, gaussian, ou"),
         (["logger=mlflow"], "logger='mlflow'; valid: tensorboard, wandb"),
+        (["train.total_episodes=0"], "train.total_episodes=0; it must be a positive integer (or null: no episode budget)"),
+        (["train.total_episodes=-3"], "train.total_episodes=-3; it must be a positive integer (or null: no episode budget)"),
+        (["train.total_episodes=2.5"], "train.total_episodes='2.5': Value '2.5' of type 'float' could not be converted to Integer"),
+        (["train.total_episodes=x"], "train.total_episodes='x': Value 'x' of type 'str' could not be converted to Integer"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
@@ -217,6 +221,32 @@ def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines == [f"error: {message}"] or (len(lines) == 1 and message in lines[0]), result.stderr[-1500:]
+
+
+def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resume_goes_on(tmp_path):
+    """``train.total_episodes``: Deadly Corridor's untrained episodes last tens of steps, so 3 end long
+    before the step budget; resumed with a budget of 5, the run goes on counting from its 3 episodes."""
+    run_dir = tmp_path / "run"
+    result = run_train("experiment=deadly_corridor", "train.total_episodes=3", "train.total_steps=5000", *TINY,
+                       f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    episodes = [r for r in read_rows(run_dir) if r["kind"] == "episode"]
+    assert [int(r["episode"]) for r in episodes] == [1, 2, 3]
+    step = int(episodes[-1]["step"])  # it stopped on the step that ended the third episode
+    assert checkpoint_steps(run_dir) == [step] and step < 5000
+    meta = json.loads((run_dir / "checkpoints" / str(step) / "meta" / "metadata").read_text())
+    assert meta["episodes"] == 3 and meta["env_step"] == step
+    assert f"done: {step} steps, 3 episodes" in result.stdout
+    provenance = json.loads((run_dir / "provenance.json").read_text())
+    assert len(provenance) == 1 and provenance[0]["seeding"] == 2 and provenance[0]["from_step"] == 0
+
+    result = run_train(f"resume={run_dir}", "train.total_episodes=5")
+    assert result.returncode == 0, result.stderr[-2000:]
+    episodes = [r for r in read_rows(run_dir) if r["kind"] == "episode"]
+    assert [int(r["episode"]) for r in episodes] == [1, 2, 3, 4, 5]
+    assert int(episodes[3]["step"]) > step and checkpoint_steps(run_dir)[-1] == int(episodes[-1]["step"])
+    assert f"resuming {run_dir} from checkpoint step {step}" in result.stdout
+    assert [p["from_step"] for p in json.loads((run_dir / "provenance.json").read_text())] == [0, step]
 
 
 def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
