@@ -1,4 +1,5 @@
-"""Evaluate a trained run: ``python -m dacan_jax.evaluate run=RUN_DIR episodes=N [video=true]``.
+"""Evaluate a trained run: ``python -m dacan_jax.evaluate run=RUN_DIR episodes=N [video=true]``, or a policy
+file: ``python -m dacan_jax.evaluate policy=NAME episodes=N [video=true] [out=DIR]``.
 
 Plays ``episodes`` episodes with the greedy policy (argmax discrete action, continuous actions
 without noise) from the newest checkpoint of the run, or from ``checkpoint=STEP``; prints mean,
@@ -6,8 +7,12 @@ std, min and max of return and kills and writes them to ``RUN_DIR/evaluation/ste
 ``video=true`` also writes the first episode, from the engine's own screen, to
 ``RUN_DIR/evaluation/step_<STEP>.mp4`` (a ``.gif`` with ``video_format=gif``).
 
-Arguments are ``key=value`` like the trainer's: ``run`` (required), ``episodes`` (10),
-``checkpoint`` (newest), ``video`` (false), ``video_format`` (mp4|gif), ``seed`` (10000).
+``policy=NAME`` plays a parameters-only policy file (:mod:`dacan_jax.policy`; a path, or one of the
+committed ``experiments/policies/NAME.npz``) with no run and no training, and writes the same JSON and
+video to ``out`` (default ``runs/policies/NAME/``) as ``evaluation.json`` and ``greedy_episode.mp4``.
+
+Arguments are ``key=value`` like the trainer's: ``run`` or ``policy`` (one of them), ``episodes`` (10),
+``checkpoint`` (newest), ``video`` (false), ``video_format`` (mp4|gif), ``seed`` (10000), ``out``.
 """
 
 from __future__ import annotations
@@ -22,7 +27,8 @@ import numpy as np
 
 from dacan_jax.errors import UsageError
 
-DEFAULTS = {"run": None, "episodes": "10", "checkpoint": None, "video": "false", "video_format": "mp4", "seed": "10000"}
+DEFAULTS = {"run": None, "policy": None, "episodes": "10", "checkpoint": None, "video": "false", "video_format": "mp4",
+            "seed": "10000", "out": None}
 
 
 class LoadedRun(NamedTuple):
@@ -40,8 +46,13 @@ def parse_args(argv: list[str]) -> dict:
         if not sep or key not in DEFAULTS:
             raise UsageError(f"unknown argument {arg!r}; valid: {', '.join(k + '=...' for k in DEFAULTS)}")
         args[key] = value
-    if not args["run"]:
-        raise UsageError("run=RUN_DIR is required (a directory written by python -m dacan_jax.train)")
+    if bool(args["run"]) == bool(args["policy"]):
+        raise UsageError("give one of run=RUN_DIR (a directory written by python -m dacan_jax.train) or policy=NAME "
+                         "(a file written by python -m dacan_jax.policy)")
+    if args["policy"] and args["checkpoint"] is not None:
+        raise UsageError("checkpoint= goes with run=, not with policy= (a policy file holds one checkpoint)")
+    if args["run"] and args["out"] is not None:
+        raise UsageError("out= goes with policy=; a run's evaluation is written into RUN_DIR/evaluation/")
     for key in ("episodes", "seed") + (("checkpoint",) if args["checkpoint"] is not None else ()):
         try:
             args[key] = int(args[key])
@@ -139,10 +150,23 @@ def evaluate(args: dict) -> int:
     from dacan_jax.envs import HybridDoomEnv
     from dacan_jax.loop import greedy_episodes
 
-    run_dir = Path(args["run"]).resolve()
-    run = load_run(run_dir, args["checkpoint"])
+    if args["policy"]:
+        from dacan_jax import policy as policy_lib
+
+        played = policy_lib.load(args["policy"])
+        source = policy_lib.resolve(args["policy"])
+        run = LoadedRun(played.config, played.agent, played.state, int(played.meta["step"]), played.meta)
+        out_dir = Path(args["out"] or Path("runs") / "policies" / source.stem).resolve()
+        json_path, video_path = out_dir / "evaluation.json", out_dir / f"greedy_episode.{args['video_format']}"
+        where, name = source, source.name
+    else:
+        run_dir = Path(args["run"]).resolve()
+        run = load_run(run_dir, args["checkpoint"])
+        out_dir = run_dir / "evaluation"
+        json_path, video_path = out_dir / f"step_{run.step}.json", out_dir / f"step_{run.step}.{args['video_format']}"
+        where, name = run_dir, run_dir.name
     env_config = config_lib.to_env_config(run.config.env, args["seed"])
-    print(f"evaluating {run.config.agent.name} on {env_config.scenario} from {run_dir} at step {run.step}, "
+    print(f"evaluating {run.config.agent.name} on {env_config.scenario} from {where} at step {run.step}, "
           f"{args['episodes']} greedy episodes", flush=True)
     env = HybridDoomEnv(env_config, render_mode="rgb_array")
     try:
@@ -151,23 +175,22 @@ def evaluate(args: dict) -> int:
     finally:
         env.close()
     # Paths relative to the run directory, so that the file means the same on any machine.
-    summary = {"run": run_dir.name, "checkpoint_step": run.step, "seed": args["seed"], **summarise(results),
-               "per_episode": results}
-    out_dir = run_dir / "evaluation"
-    out_dir.mkdir(exist_ok=True)
+    summary = {("policy" if args["policy"] else "run"): name, "checkpoint_step": run.step, "seed": args["seed"],
+               **summarise(results), "per_episode": results}
+    out_dir.mkdir(parents=True, exist_ok=True)
     if args["video"]:
-        video = out_dir / f"step_{run.step}.{args['video_format']}"
+        video = video_path
         fps = 35 / env_config.frame_skip  # ViZDoom runs at 35 tics a second; one frame per agent step
         write_video(frames, video, fps)
-        summary["video"] = str(video.relative_to(run_dir))
+        summary["video"] = str(video.relative_to(out_dir.parent if not args["policy"] else out_dir))
         summary["video_frames"] = len(frames)
-    (out_dir / f"step_{run.step}.json").write_text(json.dumps(summary, indent=2))
+    json_path.write_text(json.dumps(summary, indent=2))
     print(f"{'':8}{'mean':>9}{'std':>9}{'min':>9}{'max':>9}")
     for key in ("return", "kills", "length"):
         if key in summary:
             s = summary[key]
             print(f"{key:8}{s['mean']:9.2f}{s['std']:9.2f}{s['min']:9.2f}{s['max']:9.2f}")
-    print(f"wrote {out_dir / f'step_{run.step}.json'}" + (f" and {video} ({len(frames)} frames)" if args["video"] else ""))
+    print(f"wrote {json_path}" + (f" and {video} ({len(frames)} frames)" if args["video"] else ""))
     return 0
 
 

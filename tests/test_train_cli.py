@@ -94,6 +94,45 @@ def test_evaluate_prints_statistics_and_writes_them_with_a_video(tiny_run):
     assert frames == summary["video_frames"] == summary["per_episode"][0]["length"] + 1  # reset frame + one per step
 
 
+def test_a_policy_file_plays_as_its_run_did_and_a_file_that_does_not_fit_is_one_line(tiny_run, tmp_path):
+    """``python -m dacan_jax.policy`` keeps what acting reads; ``evaluate policy=`` plays it with no run beside
+    it and gets the run's own greedy episodes (same seed)."""
+    experiment, run_dir, _ = tiny_run
+    policy = tmp_path / "policy.npz"
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.policy", f"run={run_dir}", f"out={policy}"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    with np.load(policy, allow_pickle=False) as archive:  # loads without pickle: opening it runs no code
+        meta = json.loads(str(archive["__meta__"]))
+        stored = [k for k in archive.files if k != "__meta__"]
+    assert meta["agent"] == "dacan" and meta["experiment"] == experiment and meta["step"] == 300
+    assert meta["config"]["env"]["scenario"] == experiment and meta["provenance"][0]["seeding"] == 2
+    names = [n for n, keep in zip(meta["parameters"], meta["stored"]) if not keep]
+    assert len(stored) == sum(meta["stored"]) and names and all(n.startswith(".critic['heads']") for n in names)
+    assert not any("optimizer" in n or "target" in n for n in meta["parameters"])
+    played = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"policy={policy}", "episodes=1",
+                             f"out={tmp_path / 'played'}"], capture_output=True, text=True, timeout=300)
+    assert played.returncode == 0, played.stderr[-2000:]
+    from_run = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
+                              capture_output=True, text=True, timeout=300)
+    assert from_run.returncode == 0, from_run.stderr[-2000:]
+    assert json.loads((tmp_path / "played" / "evaluation.json").read_text())["per_episode"] == \
+        json.loads((run_dir / "evaluation" / "step_300.json").read_text())["per_episode"]
+
+    # The same file with a config whose network has other shapes (3 stacked frames, not 4): one line, exit 2.
+    meta["config"]["env"]["frame_stack"] = 3
+    with np.load(policy, allow_pickle=False) as archive:
+        arrays = {k: archive[k] for k in stored}
+    wrong = tmp_path / "wrong.npz"
+    np.savez_compressed(wrong, __meta__=np.array(json.dumps(meta)), **arrays)
+    bad = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"policy={wrong}", "episodes=1"],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2
+    lines = [line for line in bad.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: policy file {wrong}: parameter .critic['torso']"), bad.stderr
+    assert "has shape (8, 8, 4, 32) float32" in lines[0] and "needs (8, 8, 3, 32) float32" in lines[0]
+
+
 def test_evaluate_a_named_checkpoint_as_gif(tiny_run):
     from PIL import Image
 
@@ -113,7 +152,9 @@ def test_evaluate_a_named_checkpoint_as_gif(tiny_run):
         (["episodes=0"], "episodes=0; it must be a positive integer"),
         (["checkpoint=7"], "checkpoint=7 is not in"),
         (["video=maybe"], "video='maybe'; valid: true, false"),
-        (["frames=3"], "unknown argument 'frames=3'; valid: run=..., episodes=..."),
+        (["frames=3"], "unknown argument 'frames=3'; valid: run=..., policy=..., episodes=..."),
+        (["policy=x"], "give one of run=RUN_DIR"),
+        (["out=somewhere"], "out= goes with policy="),
     ],
 )
 def test_evaluate_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
