@@ -71,6 +71,21 @@ def flatten(node, prefix: str = "") -> list[tuple[str, str]]:
     return [(prefix[:-1], json.dumps(node))]
 
 
+def with_earlier_values(agent: dict) -> dict:
+    """The agent's config with the values that a run saved before a field existed used for it
+    (``dacan_jax.config.VALUES_BEFORE_THE_FIELD``: one-step targets, no trunk, one head), as the trainer
+    restores it; so such a run is grouped by what it ran, not with any value of the missing key."""
+    import dataclasses
+
+    from dacan_jax.agents import REGISTRY
+    from dacan_jax.config import VALUES_BEFORE_THE_FIELD
+
+    if agent.get("name") not in REGISTRY:
+        return agent
+    fields = {f.name for f in dataclasses.fields(REGISTRY[agent["name"]][1])}
+    return {**{k: v for k, v in VALUES_BEFORE_THE_FIELD.items() if k in fields and k not in agent}, **agent}
+
+
 def metric_name(experiment: str) -> str:
     return "kills" if experiment == "defend_the_center" else "return"
 
@@ -121,7 +136,7 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
                np.array([int(r["step"]) for r in episodes_rows]), np.array([float(r[name]) for r in episodes_rows]),
                None if evaluation is None else float(evaluation[name]["mean"]),
                None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps,
-               tuple(sorted(flatten({"agent": config["agent"], "env": config["env"]}))),
+               tuple(sorted(flatten({"agent": with_earlier_values(config["agent"]), "env": config["env"]}))),
                config.get("train", {}).get("total_steps"), float(speeds[-1]) if speeds else None)
 
 

@@ -1,6 +1,6 @@
 """The ablation table: ``python experiments/table.py results/GLOB...`` prints one markdown row per
-configuration (the result folder's name without its ``_seedN`` suffix) with the mean and std over
-seeds of the greedy kills and return, the last 100 training episodes' kills, wall time and agent
+configuration (the result folder's name without its ``_seedN`` suffix) with the mean and the sample std
+(ddof 1; "-" for one seed) over seeds of the greedy kills and return, the last 100 training episodes' kills, wall time and agent
 steps per second, from each folder's ``summary.json``."""
 
 import json
@@ -12,13 +12,20 @@ from pathlib import Path
 import numpy as np
 
 
+def mean_std(values: list[float]) -> str:
+    """The mean and the sample standard deviation over seeds (ddof 1: with n seeds, n - 1 degrees of freedom)."""
+    if len(values) < 2:
+        return f"{np.mean(values):.2f} ± -"
+    return f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f}"
+
+
 def main(paths: list[str]) -> None:
     groups = defaultdict(list)
     for path in paths:
         summary_path = Path(path) / "summary.json"
         if summary_path.exists():
             groups[re.sub(r"_seed\d+$", "", Path(path).name)].append(json.loads(summary_path.read_text()))
-    print("| configuration | seeds | agent steps | greedy kills (20 ep.), mean ± std over seeds | per seed | greedy return "
+    print("| configuration | seeds | agent steps | greedy kills (20 ep.), mean ± sample std over seeds | per seed | greedy return "
           "| kills, last 100 training episodes | wall time per run (s) | agent steps/s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name, runs in groups.items():
@@ -31,9 +38,8 @@ def main(paths: list[str]) -> None:
         steps = sorted({s["agent_steps"] for s in runs})
         per_seed = ", ".join(f"s{s['seed']}: {s['greedy_evaluation']['kills']['mean']:.2f}" for s in runs
                              if "greedy_evaluation" in s)
-        print(f"| {name} | {len(runs)} | {'/'.join(f'{x:,}' for x in steps)} | {np.mean(greedy):.2f} ± {np.std(greedy):.2f} "
-              f"| {per_seed} | {np.mean(returns):.2f} ± {np.std(returns):.2f} | {np.mean(train):.2f} ± {np.std(train):.2f} "
-              f"| {np.mean(wall):,.0f} | {np.mean(rate):.1f} |")
+        print(f"| {name} | {len(runs)} | {'/'.join(f'{x:,}' for x in steps)} | {mean_std(greedy)} "
+              f"| {per_seed} | {mean_std(returns)} | {mean_std(train)} | {np.mean(wall):,.0f} | {np.mean(rate):.1f} |")
 
 
 if __name__ == "__main__":
