@@ -53,13 +53,14 @@ def all_finite(tree) -> jax.Array:
 
 
 def saved_seeding(checkpointer) -> int:
-    """The seeding version of the newest checkpoint's run (1 for one saved before versions existed)."""
-    step = checkpointer.manager.latest_step()
-    try:
-        meta = checkpointer.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-    except Exception:  # unreadable: the restore proper reports it
-        return 1
-    return int(meta.get("seeding", 1))
+    """The seeding version of the run whose checkpoints these are, from the newest one whose counters read
+    (every checkpoint of a run has the same; 1 for a run saved before versions existed)."""
+    directory = Path(checkpointer.manager.directory)
+    for step in sorted(checkpointer.manager.all_steps(), reverse=True):
+        meta = checkpoint_meta(directory.parent, step)
+        if meta:
+            return int(meta.get("seeding", 1))
+    return 1
 
 
 def checkpoint_steps(run_dir: Path) -> list[int]:
@@ -145,6 +146,22 @@ class Checkpointer:
               f"next interval tries again; the newest on disk is {self.manager.latest_step()} "
               f"(details in {directory.parent / 'checkpoint_errors.log'})", file=sys.stderr, flush=True)
         return False
+
+    def restore_newest(self, state_template, buffer=None, on_failure=None):
+        """:meth:`restore` of the newest checkpoint that restores, trying older ones in turn; a checkpoint that
+        does not is left on disk as it is and passed to ``on_failure(step, error, next_step)``. Returns
+        (state, meta, step); raises the newest checkpoint's error when none restores."""
+        steps = sorted(self.manager.all_steps(), reverse=True)
+        first_error = None
+        for i, step in enumerate(steps):
+            try:
+                state, meta = self.restore(state_template, buffer, step)
+                return state, meta, step
+            except Exception as error:  # a damaged or incompatible checkpoint
+                first_error = first_error or error
+                if on_failure is not None:
+                    on_failure(step, error, steps[i + 1] if i + 1 < len(steps) else None)
+        raise first_error if first_error is not None else FileNotFoundError(f"no checkpoint in {self.manager.directory}")
 
     def restore(self, state_template, buffer=None, step: int | None = None):
         """Restore checkpoint ``step`` (default: the newest) into the structure of ``state_template``;

@@ -102,10 +102,15 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     agent = make(cfg.agent.name, doom_spec(config_lib.to_env_config(cfg.env, cfg.seed)), config_lib.to_agent_config(cfg.agent))
     template = jax.jit(agent.init)(jax.random.key(0))  # one program: faster than op by op (train.py)
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
+    if step is None:  # the newest that restores
+        from dacan_jax.train import restore_newest
+
+        state, meta, _ = restore_newest(checkpointer, template, None, run_dir)
+        return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
     try:
         state, meta = checkpointer.restore(template, buffer=None, step=step)
     except Exception as error:
-        raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
+        raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints' / str(step)}: {type(error).__name__}: "
                          f"{str(error).splitlines()[0] if str(error) else ''}") from None
     return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
 

@@ -255,6 +255,9 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     episode_return, episode_length = [0.0] * n, [0] * n
     returns, lengths = [], []
     add = [buffer.add] if n == 1 else [functools.partial(buffer.add, i) for i in range(n)]
+    end = [buffer.end_episode] if n == 1 else [functools.partial(buffer.end_episode, i) for i in range(n)]
+    for end_open_episode in end:  # an episode left open by an earlier loop on this buffer: its engine was reset
+        end_open_episode()
     newest_frame = buffer.newest_frame
     # The schedule as plain locals: attribute reads in this loop add up over a million steps.
     total_steps, train_freq, batch_size = schedule.total_steps, schedule.train_freq, schedule.batch_size
@@ -284,8 +287,13 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
         for i, (next_obs, reward, terminated, truncated, info) in enumerate(results):
             if step >= total_steps or position.episodes >= total_episodes:
                 break  # the last step's other engines: their transitions would overshoot the budget
-            add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale, terminated, truncated,
-                   newest_frame(next_obs))
+            if info.get("engine_restart"):
+                # The engine died: this step is a placeholder (the old observation, reward 0), not a
+                # transition. The episode ends on the last real observation, as a truncation does.
+                end[i](newest_frame(obs[i]))
+            else:
+                add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale, terminated,
+                       truncated, newest_frame(next_obs))
             step += 1
             obs[i] = next_obs
             episode_return[i] += reward

@@ -60,6 +60,7 @@ class ReplayBuffer:
 
         self.total = 0  # slots ever written (absolute index of the next slot)
         self.transitions_added = 0
+        self.transitions_stored = 0  # slots in the ring that hold a transition now (ReplayPool weighs by it)
         self._episode_start = 0
         self._in_episode = False
 
@@ -67,6 +68,7 @@ class ReplayBuffer:
 
     def _write(self, frame, has_transition, action_discrete=0, action_continuous=None, reward=0.0, terminated=False):
         slot = self.total % self.capacity
+        self.transitions_stored += int(has_transition) - int(self.total >= self.capacity and self.has_transition[slot])
         self.frames[slot] = frame
         self.has_transition[slot] = has_transition
         self.action_discrete[slot] = action_discrete
@@ -93,6 +95,31 @@ class ReplayBuffer:
         if terminated or truncated:
             self._write(next_obs_frame, False)
             self._in_episode = False
+
+    @property
+    def in_episode(self) -> bool:
+        """Whether an episode is open: transitions added since the last that ended one."""
+        return self._in_episode
+
+    def end_episode(self, final_frame=None) -> None:
+        """End the open episode, if there is one, so that the next ``add`` starts a new one and nothing
+        is read across the two. With ``final_frame`` (the newest frame of the last observation) the
+        episode ends as a truncation does: its last transition bootstraps from that frame. Without it
+        the last transition has no next state and is never sampled (as on a resume)."""
+        if not self._in_episode:
+            return
+        if final_frame is not None:
+            if np.shape(final_frame) != self.frame_shape:
+                raise ValueError(f"final frame has shape {np.shape(final_frame)}; expected {self.frame_shape}")
+            self._write(final_frame, False)
+        elif self.total > 0:
+            self._unmark((self.total - 1) % self.capacity)
+        self._in_episode = False
+
+    def _unmark(self, slot: int) -> None:
+        if self.has_transition[slot]:
+            self.has_transition[slot] = False
+            self.transitions_stored -= 1
 
     # -- reading --------------------------------------------------------------------------------
 
@@ -224,11 +251,11 @@ class ReplayBuffer:
         self.transitions_added = int(counters["transitions_added"])
         self._episode_start = int(counters["episode_start"])
         self.rng.bit_generator.state = state["rng_state"]
-        if counters["in_episode"] and self.total > 0:
-            # The episode in progress is cut: its last transition would read the next episode's first
-            # frame as s_{t+1}, so it is never sampled.
-            self.has_transition[(self.total - 1) % self.capacity] = False
-        self._in_episode = False
+        self.transitions_stored = int(self.has_transition.sum())
+        # The episode in progress is cut: its last transition would read the next episode's first
+        # frame as s_{t+1}, so it is never sampled.
+        self._in_episode = bool(counters["in_episode"])
+        self.end_episode()
 
     def sample(self, batch_size: int) -> Batch:
         return self.gather(self.sample_indices(batch_size))
@@ -237,7 +264,9 @@ class ReplayBuffer:
 class ReplayPool:
     """One :class:`ReplayBuffer` per environment of ``env.num_envs`` (each keeps its episodes contiguous,
     which the frame stacks need), sampled as one: a batch draws from each buffer in proportion to the
-    transitions it holds. ``add(env_index, ...)`` takes the same arguments as ``ReplayBuffer.add`` after it.
+    transitions it holds (not its slots, which count each episode's final frame too), so that every
+    stored transition is equally likely. ``add(env_index, ...)`` and ``end_episode(env_index, ...)`` take
+    the same arguments as ``ReplayBuffer``'s after it.
     """
 
     def __init__(self, num_envs: int, capacity: int, frame_shape: tuple[int, int], frame_stack: int,
@@ -253,6 +282,9 @@ class ReplayPool:
 
     def add(self, env_index: int, *transition) -> None:
         self.buffers[env_index].add(*transition)
+
+    def end_episode(self, env_index: int, final_frame=None) -> None:
+        self.buffers[env_index].end_episode(final_frame)
 
     def newest_frame(self, obs: np.ndarray) -> np.ndarray:
         return self.buffers[0].newest_frame(obs)
@@ -275,7 +307,7 @@ class ReplayPool:
         ready = [b for b in self.buffers if b.can_sample()]
         if not ready:
             raise ValueError("the replay buffers hold no complete transition yet; add more before sampling")
-        stored = np.array([min(b.total, b.capacity) for b in ready], dtype=np.float64)  # O(1) weights
+        stored = np.array([b.transitions_stored for b in ready], dtype=np.float64)  # O(1) weights
         counts = self.rng.multinomial(batch_size, stored / stored.sum())
         parts = [b.sample(int(c)) for b, c in zip(ready, counts) if c]
         return Batch(*(None if field[0] is None else np.concatenate(field) for field in zip(*parts)))

@@ -28,7 +28,7 @@ import jax
 import numpy as np
 import yaml
 
-from dacan_jax import seeding
+from dacan_jax import rundir, seeding
 from dacan_jax.checkpointing import Checkpointer, checkpoint_meta, checkpoint_steps, saved_seeding
 from dacan_jax.errors import RunFailed, UsageError
 from dacan_jax.runlog import (
@@ -155,6 +155,12 @@ def check_composition(argv: list[str]):
         raise UsageError(f"{(str(error).splitlines() or [''])[0]}: {first}" if cause is not error else first) from None
 
 
+def given_run_dir(argv: list[str]) -> Path | None:
+    """The run directory that ``hydra.run.dir=`` names (the last one given), or None: Hydra's own."""
+    given = [a.split("=", 1)[1] for a in argv if a.startswith("hydra.run.dir=")]
+    return Path(unquoted(given[-1])).resolve() if given else None
+
+
 def finished_budget(run_dir: Path, steps: list[int], train_cfg) -> str | None:
     """Why the run in ``run_dir`` (its checkpoint ``steps``) has used the budget of ``train_cfg``, or None:
     its newest checkpoint is at ``total_steps``, or holds ``total_episodes`` finished episodes."""
@@ -167,6 +173,25 @@ def finished_budget(run_dir: Path, steps: list[int], train_cfg) -> str | None:
         if episodes >= train_cfg.total_episodes:
             return f"checkpoint {steps[-1]} holds {episodes} episodes of train.total_episodes={train_cfg.total_episodes}"
     return None
+
+
+def first_line(error: Exception) -> str:
+    return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+
+
+def restore_newest(checkpointer, template, buffer, run_dir: Path):
+    """(state, meta, step) of the newest checkpoint in ``run_dir`` that restores; each one that does not is
+    one warning line and stays on disk; none that restores is a :class:`UsageError`."""
+
+    def warn(step, error, next_step):
+        then = f"trying checkpoint {next_step}" if next_step is not None else "no older checkpoint to try"
+        print(f"warning: checkpoint {step} in {run_dir / 'checkpoints'} does not restore ({first_line(error)[:200]}); "
+              f"left on disk as it is; {then}", file=sys.stderr, flush=True)
+
+    try:
+        return checkpointer.restore_newest(template, buffer, on_failure=warn)
+    except Exception as error:
+        raise UsageError(f"cannot restore any checkpoint in {run_dir / 'checkpoints'}: {first_line(error)}") from None
 
 
 def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
@@ -194,9 +219,7 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
         request_acting_device()
     resuming = cfg.resume is not None or resume
     checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
-    if resuming:
-        print(f"resuming {run_dir} from checkpoint step {checkpointer.manager.latest_step()}, writing on into it", flush=True)
-    else:
+    if not resuming:
         print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
 
     # A resumed run keeps the seeding its checkpoint was made with (dacan_jax.seeding).
@@ -224,11 +247,9 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
         state = jax.jit(agent.init)(streams.init_key())
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
         if resuming:
-            try:
-                state, meta = checkpointer.restore(state, buffer)
-            except Exception as error:  # a corrupted or incompatible checkpoint
-                raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints'}: {type(error).__name__}: "
-                                 f"{str(error).splitlines()[0] if str(error) else ''}") from None
+            state, meta, step = restore_newest(checkpointer, state, buffer, run_dir)
+            meta["restored_step"] = step
+            print(f"resuming {run_dir} from checkpoint step {step}, writing on into it", flush=True)
         record_provenance(run_dir, streams.version, int(meta["env_step"]))
         return run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming, streams)
     finally:
@@ -285,7 +306,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     restarts_before = sum(getattr(env, "engine_restarts", 0) for env in envs.envs)
     recent_returns = collections.deque((float(r["return"]) for r in log.last_episodes), maxlen=100)
     recent_kills = collections.deque((float(r["kills"]) for r in log.last_episodes), maxlen=100)
-    saved = {"step": checkpointer.manager.latest_step()}
+    saved = {"step": meta.get("restored_step", checkpointer.manager.latest_step())}
 
     def wall() -> float:
         return wall_offset + time.perf_counter() - start
@@ -416,7 +437,19 @@ def main(signals=None) -> int:
                     grid_stop = faults.GridStop(sweep_dir)
                     grid_stop.clear()  # a rerun resumes the grid
             else:
-                check_composition(argv)
+                cfg = check_composition(argv)
+                run_dir = given_run_dir(argv)
+                if run_dir is not None:  # before Hydra writes its files into it
+                    resuming = any(a.startswith("resume=") for a in argv)
+                    if resuming:
+                        from omegaconf import OmegaConf
+
+                        saved = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text()) \
+                            if (run_dir / ".hydra" / "config.yaml").exists() else {}
+                        rundir.refuse_conflicts(saved or {}, OmegaConf.to_container(cfg, resolve=True))
+                    else:
+                        rundir.refuse_a_new_run_in(run_dir)
+                    rundir.lock(run_dir)
         except UsageError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2
@@ -436,6 +469,12 @@ def main(signals=None) -> int:
                     codes.append(0)
                     return
                 resume = bool(done)
+            try:
+                rundir.lock(run_dir)  # a grid job, or a run in Hydra's own timestamped directory
+            except UsageError as error:
+                print(f"error: {error}", file=sys.stderr)
+                codes.append(2)
+                return
             job_stop = None
             if signals.pid != os.getpid():
                 # A Ray worker: ``signals`` is an unpickled copy of the driver's, not installed here. The

@@ -1,9 +1,13 @@
 """The frame-sharing ring buffer against a naive buffer that stores whole stacks."""
 
+import os
+import signal
+
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from dacan_jax.replay import ReplayBuffer
+from dacan_jax.replay import ReplayBuffer, ReplayPool
 
 FRAME = (5, 6)
 
@@ -145,3 +149,106 @@ def test_replay_pool_samples_from_every_engine_and_round_trips():
     np.testing.assert_array_equal(fresh.sample(50).obs, pool.sample(50).obs)
     with pytest.raises(ValueError, match="env.num_envs=2"):
         ReplayPool(2, 300, FRAME, 2, 1).load_state_dict(state)
+
+
+class EpisodeIdEnv(gym.Env):
+    """Frames that carry their episode's number (every pixel of episode e is e), episodes of 2-6 steps,
+    a reward of 1 a step: a sampled stack or n-step window that mixes two episodes shows two numbers."""
+
+    observation_space = gym.spaces.Box(0, 255, (36, 36, 4), dtype=np.uint8)
+    action_space = gym.spaces.Tuple((gym.spaces.Discrete(2), gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)))
+
+    def __init__(self):
+        self.episode, self.t, self.length = 0, 0, 0
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, seed=None, options=None):
+        self.episode += 1
+        self.t, self.length = 0, int(self.rng.integers(2, 7))
+        return np.full((36, 36, 4), self.episode, np.uint8), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full((36, 36, 4), self.episode, np.uint8), 1.0, self.t == self.length, False, {}
+
+
+def all_transitions(buffer):
+    lo, hi = buffer._sampleable_range()
+    absolute = np.arange(lo, hi)
+    return buffer.gather(absolute[buffer.has_transition[absolute % buffer.capacity]])
+
+
+def test_a_second_loop_on_the_same_buffer_never_joins_two_episodes():
+    """``collect_and_learn`` twice on one buffer (a notebook's "train more" cell): the first call stops
+    inside an episode, the second resets the engine; nothing sampled may read across the two."""
+    import jax
+
+    from dacan_jax.agents import DacanConfig, make
+    from dacan_jax.envs import spec_from_env
+    from dacan_jax.loop import collect_and_learn
+
+    env = EpisodeIdEnv()
+    agent = make("dacan", spec_from_env(env), DacanConfig(torso_features=32, actor_to_critic=32, critic_trunk=0))
+    state = agent.init(jax.random.key(0))
+    buffer = ReplayBuffer(500, (36, 36), 4, 1, seed=0, n_step=3, gamma=0.9)
+    first = collect_and_learn(env, agent, state, buffer, seed=0, total_steps=7, learning_starts=10_000, train_freq=4,
+                              batch_size=4)
+    assert buffer.in_episode  # the first call stopped inside an episode
+    collect_and_learn(env, agent, first.state, buffer, seed=0, total_steps=40, learning_starts=10_000, train_freq=4,
+                      batch_size=4)
+    batch = all_transitions(buffer)
+    ids = batch.obs.reshape(len(batch.obs), -1)
+    next_ids = batch.next_obs.reshape(len(batch.next_obs), -1)
+    assert (ids == ids[:, :1]).all() and (next_ids == next_ids[:, :1]).all()  # one episode per stack
+    assert (ids[:, 0] == next_ids[:, 0]).all()  # and per n-step window
+    assert buffer.transitions_stored == 47 - 1  # every step but the cut episode's last transition
+    assert len(batch.obs) == 46 - int(buffer.in_episode)  # and the newest, if its next frame is not written yet
+
+
+def test_a_pool_samples_every_transition_alike_whatever_its_engine_s_episode_lengths():
+    """Engine 0: 100 one-step episodes (100 transitions in 200 slots); engine 1: one 199-step episode (199 in 200):
+    engine 0 holds a third of the transitions, and gets a third of every batch, not half."""
+    pool = ReplayPool(2, 1000, FRAME, 1, 1, seed=0)
+    one, two = np.full(FRAME, 1, np.uint8), np.full(FRAME, 2, np.uint8)
+    for _ in range(100):
+        pool.add(0, one, 0, [0.0], 0.0, True, False, one)
+    for t in range(199):
+        pool.add(1, two, 0, [0.0], 0.0, t == 198, False, two)
+    assert [b.transitions_stored for b in pool.buffers] == [100, 199]
+    frames = np.concatenate([pool.sample(256).obs[..., -1] for _ in range(200)])[:, 0, 0]
+    share = float(np.mean(frames == 1))
+    assert abs(share - 100 / 299) < 0.02, share
+
+
+def test_an_engine_restart_step_is_not_stored_and_nothing_bootstraps_through_it():
+    """A killed engine ends its episode with a placeholder step (the old observation, reward 0, truncated):
+    the loop stores no transition for it, and the episode's last real transition bootstraps from the last
+    real observation, not across the restart."""
+    import jax
+
+    from dacan_jax.agents import DacanConfig, make
+    from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, spec_from_env
+    from dacan_jax.loop import Callbacks, collect_and_learn
+
+    env = HybridDoomEnv(DoomEnvConfig(scenario="defend_the_center", seed=0))
+    try:
+        agent = make("dacan", spec_from_env(env), DacanConfig(torso_features=32, actor_to_critic=32, critic_trunk=0))
+        buffer = ReplayBuffer(500, (80, 80), 4, 1, seed=0)
+        killed = {}
+
+        def on_step(step):
+            if step == 20 and not killed:  # mid-episode: Defend The Center's first episode lasts far longer
+                killed["pid"] = next(iter(env.engine_pids))
+                os.kill(killed["pid"], signal.SIGKILL)
+
+        result = collect_and_learn(env, agent, agent.init(jax.random.key(0)), buffer, seed=0, total_steps=30,
+                                   learning_starts=10_000, train_freq=4, batch_size=4,
+                                   callbacks=Callbacks(on_step=on_step))
+        assert env.engine_restarts == 1 and result.episode_lengths[0] == 21  # 20 real steps and the placeholder
+    finally:
+        env.close()
+    assert buffer.transitions_added == 30 - 1  # the placeholder is not a transition
+    # Slots 0-19: the first episode's 20 transitions; slot 20: its final frame; slot 21 on: the next episode.
+    assert buffer.has_transition[:20].all() and not buffer.has_transition[20]
+    assert (buffer.episode_start[:21] == 0).all() and (buffer.episode_start[21:30] == 21).all()
+    assert not buffer.terminated[19]  # cut, not ended: it bootstraps, from the last real frame

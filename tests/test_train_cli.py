@@ -298,7 +298,8 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
             path.write_bytes(b"garbage")
     result = run_train(f"resume={run_dir}", "train.total_steps=200")
     assert result.returncode == 2
-    assert "error: cannot restore the checkpoint" in result.stderr
+    assert "warning: checkpoint 100 in" in result.stderr and "no older checkpoint to try" in result.stderr
+    assert "error: cannot restore any checkpoint in" in result.stderr
     assert "Traceback" not in result.stderr
 
 
