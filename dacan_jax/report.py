@@ -4,6 +4,9 @@
 its budget, its episodes and the mean of its last 100, when its log was last written, and whether it
 is finished, running, stopped or not started; it writes nothing and evaluates nothing.
 
+``--group-by name`` groups result folders named ``<arm>_seed<N>`` by ``<arm>`` (the ``*_paper`` presets
+run under their agent's name, so ``agent`` would put ``dacan_paper`` with ``dacan``).
+
 RUNS are run directories (``runs/...``, written by ``dacan_jax.train``) or result folders
 (``experiments/results/...``, written by ``experiments/summarise.py``), or globs of them. Runs are
 grouped by (experiment, agent), or with ``--group-by config`` by (experiment, agent, composed agent and
@@ -33,6 +36,7 @@ import argparse
 import csv
 import glob
 import json
+import re
 import subprocess
 import sys
 import time
@@ -159,6 +163,11 @@ def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
         by_agent[(run.experiment, run.agent)].append(run)
     if by == "agent":
         return dict(by_agent)
+    if by == "name":  # result folders named <arm>_seed<N> (experiments/fig3.sh): one group per arm
+        by_name = defaultdict(list)
+        for run in runs:
+            by_name[(run.experiment, re.sub(r"_seed\d+$", "", run.path.name))].append(run)
+        return dict(by_name)
     named = {}
     for key, group in by_agent.items():
         configs: list[tuple[dict, list[Run]]] = []
@@ -368,7 +377,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m dacan_jax.report", description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", help="run directories or result folders, or globs of them")
     parser.add_argument("--out", default="report", help="directory for report.md, report.json and the figures")
-    parser.add_argument("--group-by", choices=("agent", "config"), default="agent")
+    parser.add_argument("--group-by", choices=("agent", "config", "name"), default="agent",
+                        help="name: by the folder's name without its _seed<N> (a preset's runs carry their agent's name)")
     parser.add_argument("--episodes", type=int, default=20, help="greedy episodes for a run without an evaluation")
     parser.add_argument("--reference", default="dacan", help="the agent every other group is tested against")
     parser.add_argument("--no-evaluate", action="store_true", help="never run an evaluation")

@@ -141,3 +141,20 @@ def test_status_tells_finished_running_stopped_and_not_started_runs(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip() == f"error: no such run directory: {tmp_path / 'nothing'}"
+
+
+def test_group_by_name_keeps_a_preset_apart_from_its_agent_and_tests_it_against_the_reference(tmp_path):
+    for name, seed, greedy in (("dacan_seed0", 0, 5.0), ("dacan_seed1", 1, 7.0), ("dacan_seed2", 2, 6.0),
+                               ("dacan_paper_seed0", 0, 1.0), ("dacan_paper_seed1", 1, 2.0), ("dacan_paper_seed2", 2, 1.5)):
+        write_result(tmp_path / name, "dacan", seed, [greedy] * 120, greedy)  # a preset runs under its agent's name
+    out = tmp_path / "report"
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "*_seed*"), "--out", str(out),
+                             "--group-by", "name", "--no-evaluate"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["defend_the_center | dacan"]["greedy_per_seed"] == [5.0, 7.0, 6.0]
+    assert report["defend_the_center | dacan_paper"]["greedy_per_seed"] == [1.0, 2.0, 1.5]
+    (row,) = report["comparisons"]
+    assert row["a"] == "dacan" and row["b"] == "dacan_paper" and row["greedy"]["difference"] == 4.5
+    assert row["greedy"]["permutation_p"] == pytest.approx(2 / 20)  # 3 against 3 seeds: the smallest p there is
+    assert "| defend_the_center | dacan_paper | +4.50 |" in (out / "report.md").read_text()
