@@ -134,8 +134,12 @@ def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
         images = [Image.fromarray(f) for f in frames]
         images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
         return
+    import warnings
+
     import imageio_ffmpeg
 
+    # subprocess's fork-then-exec of ffmpeg is safe beside JAX's threads; JAX's warning about fork is not for it.
+    warnings.filterwarnings("ignore", message="os.fork\\(\\) was called", category=RuntimeWarning)
     height, width = frames[0].shape[:2]
     # yuv420p halves the chroma resolution, so H.264 wants even sides: pad the odd one by a row/column.
     pad = ((0, height % 2), (0, width % 2), (0, 0))
