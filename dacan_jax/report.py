@@ -201,7 +201,7 @@ def band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
     if len(curves) >= 3:
         low, high = t_interval(curves)
         return low, high, "95% t-interval"
-    return curves.min(0), curves.max(0), "range of the seeds"
+    return curves.min(0), curves.max(0), "range of the seeds" if len(curves) == 2 else "none"
 
 
 def summarise_group(runs: list[Run], points: int = 50) -> dict:
@@ -266,7 +266,8 @@ def plot(groups: dict, out: Path) -> list[Path]:
         for key, s in groups.items():
             if key[0] != experiment:
                 continue
-            label = " ".join(key[1:]).strip() + f" ({len(s['seeds'])} seeds; band: {s['curve']['band']})"
+            n = len(s["seeds"])
+            label = " ".join(key[1:]).strip() + f" ({n} seed{'s' if n > 1 else ''}; band: {s['curve']['band']})"
             for ax, curve, x in ((axes[0], s["curve_by_episode"], "episodes"), (axes[1], s["curve"], "steps")):
                 line, = ax.plot(curve[x], curve["mean"], label=label)
                 ax.fill_between(curve[x], curve["low"], curve["high"], alpha=0.2, color=line.get_color())
