@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
+from dacan_jax.errors import UsageError
+
 
 @contextlib.contextmanager
 def quiet_logging():
@@ -189,3 +191,22 @@ class Checkpointer:
             buffer.load_state_dict({"arrays": {**empty, **restored["buffer"]}, "counters": meta["buffer_counters"],
                                     "rng_state": meta["buffer_rng"]})
         return state, meta
+
+
+def first_line(error: Exception) -> str:
+    return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+
+
+def restore_newest(checkpointer, template, buffer, run_dir: Path):
+    """(state, meta, step) of the newest checkpoint in ``run_dir`` that restores; each one that does not is
+    one warning line and stays on disk; none that restores is a :class:`UsageError`."""
+
+    def warn(step, error, next_step):
+        then = f"trying checkpoint {next_step}" if next_step is not None else "no older checkpoint to try"
+        print(f"warning: checkpoint {step} in {run_dir / 'checkpoints'} does not restore ({first_line(error)[:200]}); "
+              f"left on disk as it is; {then}", file=sys.stderr, flush=True)
+
+    try:
+        return checkpointer.restore_newest(template, buffer, on_failure=warn)
+    except Exception as error:
+        raise UsageError(f"cannot restore any checkpoint in {run_dir / 'checkpoints'}: {first_line(error)}") from None

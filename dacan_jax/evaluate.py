@@ -103,7 +103,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     template = jax.jit(agent.init)(jax.random.key(0))  # one program: faster than op by op (train.py)
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
     if step is None:  # the newest that restores
-        from dacan_jax.train import restore_newest
+        from dacan_jax.checkpointing import restore_newest
 
         state, meta, _ = restore_newest(checkpointer, template, None, run_dir)
         return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)

@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from dacan_jax import rundir, seeding
-from dacan_jax.checkpointing import Checkpointer, checkpoint_meta, checkpoint_steps, saved_seeding
+from dacan_jax.checkpointing import Checkpointer, checkpoint_meta, checkpoint_steps, restore_newest, saved_seeding
 from dacan_jax.errors import RunFailed, UsageError
 from dacan_jax.runlog import (
     LOGGED_METRICS,
@@ -173,25 +173,6 @@ def finished_budget(run_dir: Path, steps: list[int], train_cfg) -> str | None:
         if episodes >= train_cfg.total_episodes:
             return f"checkpoint {steps[-1]} holds {episodes} episodes of train.total_episodes={train_cfg.total_episodes}"
     return None
-
-
-def first_line(error: Exception) -> str:
-    return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
-
-
-def restore_newest(checkpointer, template, buffer, run_dir: Path):
-    """(state, meta, step) of the newest checkpoint in ``run_dir`` that restores; each one that does not is
-    one warning line and stays on disk; none that restores is a :class:`UsageError`."""
-
-    def warn(step, error, next_step):
-        then = f"trying checkpoint {next_step}" if next_step is not None else "no older checkpoint to try"
-        print(f"warning: checkpoint {step} in {run_dir / 'checkpoints'} does not restore ({first_line(error)[:200]}); "
-              f"left on disk as it is; {then}", file=sys.stderr, flush=True)
-
-    try:
-        return checkpointer.restore_newest(template, buffer, on_failure=warn)
-    except Exception as error:
-        raise UsageError(f"cannot restore any checkpoint in {run_dir / 'checkpoints'}: {first_line(error)}") from None
 
 
 def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
