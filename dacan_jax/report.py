@@ -67,6 +67,7 @@ class Run:
     settings: tuple = ()  # (key, value) of the composed agent and env config, flattened
     budget: int | None = None  # train.total_steps of its config
     speed: float | None = None  # agent steps/s on its newest train row
+    episode_budget: int | None = None  # train.total_episodes of its config (None: steps only)
 
 
 def flatten(node, prefix: str = "") -> list[tuple[str, str]]:
@@ -141,7 +142,8 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
                None if evaluation is None else float(evaluation[name]["mean"]),
                None if evaluation is None else int(evaluation.get("checkpoint_step", 0)), agent_steps,
                tuple(sorted(flatten({"agent": with_earlier_values(config["agent"]), "env": config["env"]}))),
-               config.get("train", {}).get("total_steps"), float(speeds[-1]) if speeds else None)
+               config.get("train", {}).get("total_steps"), float(speeds[-1]) if speeds else None,
+               config.get("train", {}).get("total_episodes"))
 
 
 def trailing_mean_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray, window: int = 100) -> np.ndarray:
@@ -339,10 +341,18 @@ def markdown(groups: dict, reference: str = "dacan") -> str:
 RUNNING_WITHIN_S = 600  # a run whose log was written this recently counts as running
 
 
+def saved_counters(path: Path, step: int) -> dict:
+    """The host counters of a run directory's checkpoint ``step`` (JSON; {} where there are none)."""
+    try:
+        return json.loads((path / "checkpoints" / str(step) / "meta" / "metadata").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def status(paths: list[Path], now: float | None = None) -> str:
     """A markdown table of where each run stands (``--status``)."""
     now = time.time() if now is None else now
-    lines = ["| run | agent | seed | checkpoint / budget | episodes | last 100 | log written | state |",
+    lines = ["| run | agent | seed | checkpoint / budget | episodes (/ budget) | last 100 | log written | state |",
              "|---|---|---|---|---|---|---|---|"]
 
     for path in paths:
@@ -359,17 +369,27 @@ def status(paths: list[Path], now: float | None = None) -> str:
             saved = run.agent_steps  # a result folder: the steps its summary gives
         else:
             saved = (saved_steps(path) or [0])[-1]  # what a resume starts from
-        if run.budget and saved >= run.budget:
+        episodes = f"{len(run.steps):,}"
+        if run.episode_budget:
+            episodes += f" / {run.episode_budget:,}"
+        if (path / "summary.json").exists() and not (path / "checkpoints").is_dir():
+            saved_episodes = len(run.steps)
+        else:
+            saved_episodes = saved_counters(path, saved).get("episodes", 0)
+        if (run.budget and saved >= run.budget) or (run.episode_budget and saved_episodes >= run.episode_budget):
             state = "finished"
         elif age < RUNNING_WITHIN_S:
             state = "running"
             if run.speed and run.budget:
                 done = int(run.steps[-1]) if len(run.steps) else saved
-                state += f", {run.speed:.0f} steps/s, {(run.budget - done) / run.speed / 3600:.1f} h left"
+                left = run.budget - done
+                if run.episode_budget and len(run.steps):  # at the steps an episode has taken so far
+                    left = min(left, (run.episode_budget - len(run.steps)) * done / len(run.steps))
+                state += f", {run.speed:.0f} steps/s, {max(left, 0) / run.speed / 3600:.1f} h left"
         else:
             state = f"stopped (resumes from {saved:,})" if saved else "stopped (no checkpoint: starts over)"
         ago = f"{age / 60:.0f} min ago" if age < 7200 else f"{age / 3600:.1f} h ago"
-        lines.append(f"| {path.name} | {run.agent} | {run.seed} | {saved:,} / {budget} | {len(run.steps):,} | "
+        lines.append(f"| {path.name} | {run.agent} | {run.seed} | {saved:,} / {budget} | {episodes} | "
                      f"{last} | {ago} | {state} |")
     return "\n".join(lines) + "\n"
 

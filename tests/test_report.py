@@ -158,3 +158,21 @@ def test_group_by_name_keeps_a_preset_apart_from_its_agent_and_tests_it_against_
     assert row["a"] == "dacan" and row["b"] == "dacan_paper" and row["greedy"]["difference"] == 4.5
     assert row["greedy"]["permutation_p"] == pytest.approx(2 / 20)  # 3 against 3 seeds: the smallest p there is
     assert "| defend_the_center | dacan_paper | +4.50 |" in (out / "report.md").read_text()
+
+
+def test_status_counts_an_episode_budget(tmp_path):
+    for name, episodes in (("done", 3), ("going", 2)):
+        write_result(tmp_path / name, "dacan", 0, [1] * episodes, 1.0)
+        (tmp_path / name / "summary.json").unlink()
+        config = yaml.safe_load((tmp_path / name / "config.yaml").read_text())
+        config["train"]["total_episodes"] = 3
+        (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(config))
+        meta = tmp_path / name / "checkpoints" / str(100 * episodes) / "meta"
+        meta.mkdir(parents=True)
+        (meta / "metadata").write_text(json.dumps({"env_step": 100 * episodes, "episodes": episodes}))
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.report", "--status", str(tmp_path / "*")],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    rows = {line.split(" | ")[0].strip("| "): line for line in result.stdout.splitlines()[2:]}
+    assert "| 300 / 15,000 | 3 / 3 |" in rows["done"] and rows["done"].endswith("| finished |")
+    assert "| 200 / 15,000 | 2 / 3 |" in rows["going"] and "running" in rows["going"]

@@ -4,11 +4,11 @@ blocks a resume), a damaged newest checkpoint is skipped for the one before it, 
 change what the checkpoint holds names the key."""
 
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
+
+import pytest
 
 from dacan_jax.checkpointing import checkpoint_steps
 
@@ -30,10 +30,17 @@ def files_of(run_dir):
     return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
 
 
-def test_the_same_command_twice_is_refused_and_leaves_the_first_run_as_it_was(tmp_path):
-    run_dir = tmp_path / "run"
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A 100-step run that the tests below try to write into; none of them changes it."""
+    run_dir = tmp_path_factory.mktemp("rundir") / "run"
     first = run_train("train.total_steps=100", *TINY, f"hydra.run.dir={run_dir}")
     assert first.returncode == 0, first.stderr[-2000:]
+    return run_dir
+
+
+def test_the_same_command_twice_is_refused_and_leaves_the_first_run_as_it_was(finished_run):
+    run_dir = finished_run
     before = files_of(run_dir)
     again = run_train("train.total_steps=100", "seed=5", *TINY, f"hydra.run.dir={run_dir}")
     assert again.returncode == 2
@@ -92,9 +99,9 @@ def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before_it(tmp_path):
     assert meta["env_step"] == 300
 
 
-def test_a_resume_that_would_change_what_the_checkpoint_holds_names_the_key(tmp_path):
-    run_dir = tmp_path / "run"
-    assert run_train("train.total_steps=100", *TINY, f"hydra.run.dir={run_dir}").returncode == 0
+def test_a_resume_that_would_change_what_the_checkpoint_holds_names_the_key(finished_run):
+    run_dir = finished_run
+    before = files_of(run_dir)
     for override, line in (("agent=ddqn", "agent.name is 'dacan' in the run and 'ddqn' was asked for"),
                            ("buffer.capacity=7", "buffer.capacity is 1500 in the run and 7 was asked for"),
                            ("env.frame_stack=2", "env.frame_stack is 4 in the run and 2 was asked for")):
@@ -102,5 +109,4 @@ def test_a_resume_that_would_change_what_the_checkpoint_holds_names_the_key(tmp_
         assert result.returncode == 2
         assert one_line(result.stderr).startswith(f"error: resume: {line}; a resume keeps what the checkpoint was made "
                                                   "with and may change only train.*, checkpoint.*, wandb.* and logger")
-    ok = run_train(f"resume={run_dir}", "train.total_steps=150", "checkpoint.every_steps=50", "train.log_every_updates=5")
-    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert files_of(run_dir) == before  # refused before Hydra or the trainer wrote anything
