@@ -198,15 +198,15 @@ def first_line(error: Exception) -> str:
 
 
 def restore_newest(checkpointer, template, buffer, run_dir: Path):
-    """(state, meta, step) of the newest checkpoint in ``run_dir`` that restores; each one that does not is
-    one warning line and stays on disk; none that restores is a :class:`UsageError`."""
-
-    def warn(step, error, next_step):
-        then = f"trying checkpoint {next_step}" if next_step is not None else "no older checkpoint to try"
-        print(f"warning: checkpoint {step} in {run_dir / 'checkpoints'} does not restore ({first_line(error)[:200]}); "
-              f"left on disk as it is; {then}", file=sys.stderr, flush=True)
-
+    """(state, meta, step) of the newest checkpoint in ``run_dir`` that restores; each newer one that does not
+    is one warning line and stays on disk. None that restores is one :class:`UsageError` naming each."""
+    failed = []
     try:
-        return checkpointer.restore_newest(template, buffer, on_failure=warn)
-    except Exception as error:
-        raise UsageError(f"cannot restore any checkpoint in {run_dir / 'checkpoints'}: {first_line(error)}") from None
+        restored = checkpointer.restore_newest(template, buffer, on_failure=lambda step, error, _: failed.append((step, error)))
+    except Exception:
+        reasons = "; ".join(f"{step}: {first_line(error)[:160]}" for step, error in failed)
+        raise UsageError(f"cannot restore any checkpoint in {run_dir / 'checkpoints'} ({reasons})") from None
+    for step, error in failed:
+        print(f"warning: checkpoint {step} in {run_dir / 'checkpoints'} does not restore ({first_line(error)[:200]}); "
+              f"left on disk as it is; using checkpoint {restored[2]}", file=sys.stderr, flush=True)
+    return restored

@@ -84,7 +84,7 @@ def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before_it(tmp_path):
                                 capture_output=True, text=True, timeout=300)
     assert evaluation.returncode == 0, evaluation.stderr[-2000:]
     warning = f"warning: checkpoint 200 in {run_dir / 'checkpoints'} does not restore ("
-    assert warning in evaluation.stderr and "left on disk as it is; trying checkpoint 100" in evaluation.stderr
+    assert warning in evaluation.stderr and "left on disk as it is; using checkpoint 100" in evaluation.stderr
     assert "at step 100, 1 greedy episodes" in evaluation.stdout
     assert damaged.read_bytes() == kept
 

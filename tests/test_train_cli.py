@@ -298,8 +298,8 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
             path.write_bytes(b"garbage")
     result = run_train(f"resume={run_dir}", "train.total_steps=200")
     assert result.returncode == 2
-    assert "warning: checkpoint 100 in" in result.stderr and "no older checkpoint to try" in result.stderr
-    assert "error: cannot restore any checkpoint in" in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"error: cannot restore any checkpoint in {run_dir / 'checkpoints'} (100: ")
     assert "Traceback" not in result.stderr
 
 
