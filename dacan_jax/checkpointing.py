@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import gc
 import logging
 import os
 import re
 import shutil
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import jax
@@ -46,6 +48,50 @@ def describe_write_error(error: Exception) -> str:
         return f"{errno.errorcode.get(code, code)}: {os.strerror(code)}"
     first = (str(error).splitlines() or [""])[0]
     return f"{type(error).__name__}: {first[:160]}"
+
+
+class RestoreFailure(Exception):
+    """Why a checkpoint did not restore, as text: the error itself would keep orbax's failed reads alive."""
+
+
+FAILED_READ = "_read_array_index_and_device_put"  # orbax's coroutine of one array read
+
+
+def without_failed_reads(hook):
+    """``hook`` (a ``sys.unraisablehook``) less the "Exception ignored" reports of orbax's failed array reads,
+    which Python makes whenever their coroutines are collected, long after the restore that failed."""
+    if getattr(hook, "drops_failed_reads", False):
+        return hook
+
+    def quiet(unraisable):
+        if FAILED_READ not in repr(unraisable.object):
+            hook(unraisable)
+
+    quiet.drops_failed_reads = True
+    return quiet
+
+
+class Captured:
+    data: bytes = b""
+
+
+@contextlib.contextmanager
+def stderr_kept_aside():
+    """File descriptor 2 goes to a temporary file within, with logging off; yields a :class:`Captured`
+    whose ``data`` holds what was written there, once the block is left, for the caller to print or log."""
+    held = Captured()
+    with tempfile.TemporaryFile() as captured, quiet_logging():
+        sys.stderr.flush()
+        saved_fd = os.dup(2)
+        os.dup2(captured.fileno(), 2)
+        try:
+            yield held
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved_fd, 2)
+            os.close(saved_fd)
+            captured.seek(0)
+            held.data = captured.read()
 
 
 @jax.jit
@@ -156,13 +202,31 @@ class Checkpointer:
         steps = sorted(self.manager.all_steps(), reverse=True)
         first_error = None
         for i, step in enumerate(steps):
-            try:
-                state, meta = self.restore(state_template, buffer, step)
+            with stderr_kept_aside() as report:  # orbax's threads print a traceback per failed read
+                try:
+                    state, meta = self.restore(state_template, buffer, step)
+                    error = None
+                except Exception as exc:  # a damaged or incompatible checkpoint
+                    error = RestoreFailure(f"{type(exc).__name__}: {exc}")
+                    del exc  # its traceback holds the failed reads' coroutines
+                    # Collected, they print "Exception ignored in ..."; the reader threads print their
+                    # own tracebacks as they finish: let both happen in here.
+                    time.sleep(0.5)
+                    gc.collect()
+            if error is None:
+                sys.stderr.buffer.write(report.data)
+                sys.stderr.flush()
                 return state, meta, step
-            except Exception as error:  # a damaged or incompatible checkpoint
-                first_error = first_error or error
-                if on_failure is not None:
-                    on_failure(step, error, steps[i + 1] if i + 1 < len(steps) else None)
+            with contextlib.suppress(OSError):
+                (Path(self.manager.directory).parent / "checkpoint_errors.log").write_bytes(
+                    report.data + f"restoring checkpoint {step}: {type(error).__name__}: {error}\n".encode())
+            # What is left of the failed reads reports itself when collected, later: as unraisable
+            # coroutines and as asyncio's "exception was never retrieved" (asyncio serves orbax alone here).
+            sys.unraisablehook = without_failed_reads(sys.unraisablehook)
+            logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+            first_error = first_error or error
+            if on_failure is not None:
+                on_failure(step, error, steps[i + 1] if i + 1 < len(steps) else None)
         raise first_error if first_error is not None else FileNotFoundError(f"no checkpoint in {self.manager.directory}")
 
     def restore(self, state_template, buffer=None, step: int | None = None):
@@ -194,7 +258,8 @@ class Checkpointer:
 
 
 def first_line(error: Exception) -> str:
-    return f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
+    text = str(error).splitlines()[0] if str(error) else ""
+    return text if isinstance(error, RestoreFailure) else f"{type(error).__name__}: {text}"
 
 
 def restore_newest(checkpointer, template, buffer, run_dir: Path):

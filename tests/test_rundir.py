@@ -84,7 +84,9 @@ def test_a_damaged_newest_checkpoint_is_skipped_for_the_one_before_it(tmp_path):
                                 capture_output=True, text=True, timeout=300)
     assert evaluation.returncode == 0, evaluation.stderr[-2000:]
     warning = f"warning: checkpoint 200 in {run_dir / 'checkpoints'} does not restore ("
-    assert warning in evaluation.stderr and "left on disk as it is; using checkpoint 100" in evaluation.stderr
+    assert one_line(evaluation.stderr).startswith(warning)  # orbax's own reports of the failed reads stay out of it
+    assert evaluation.stderr.rstrip().endswith("left on disk as it is; using checkpoint 100")
+    assert "restoring checkpoint 200" in (run_dir / "checkpoints" / ".." / "checkpoint_errors.log").resolve().read_text()
     assert "at step 100, 1 greedy episodes" in evaluation.stdout
     assert damaged.read_bytes() == kept
 

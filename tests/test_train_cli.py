@@ -248,7 +248,7 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["resume=/nonexistent/run"], "resume='/nonexistent/run' has no checkpoint"),
         (["env.frame_skip=0"], "frame_skip=0; it must be a positive integer"),
         (["train.total_steps=many"], "train.total_steps='many': Value 'many' of type 'str' could not be converted to Integer"),
-        (["train.totl_steps=5"], "unknown key 'train.totl_steps'; valid keys in train: total_steps, learning_starts,"),
+        (["train.totl_steps=5"], "unknown key 'train.totl_steps'; valid keys in train: total_steps, total_episodes, learning_starts,"),
         (["agent.noise.kind=pink"], "unknown noise kind 'pink'; valid kinds: simplex, gaussian, ou"),
         (["logger=mlflow"], "logger='mlflow'; valid: tensorboard, wandb"),
         (["train.total_episodes=0"], "train.total_episodes=0; it must be a positive integer (or null: no episode budget)"),
