@@ -154,7 +154,7 @@ def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
         writer.close()
 
 
-def evaluate(args: dict) -> int:
+def evaluate(args: dict, signals=None) -> int:
     from dacan_jax import config as config_lib
     from dacan_jax.envs import HybridDoomEnv
     from dacan_jax.loop import greedy_episodes
@@ -180,7 +180,8 @@ def evaluate(args: dict) -> int:
     env = HybridDoomEnv(env_config, render_mode="rgb_array")
     try:
         results, frames = greedy_episodes(env, run.agent, run.state, args["episodes"], seed=args["seed"],
-                                          record_first=args["video"])
+                                          record_first=args["video"],
+                                          check_stop=signals.check if signals is not None else None)
     finally:
         env.close()
     # Paths relative to the run directory, so that the file means the same on any machine.
@@ -210,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     signals = faults.StopSignals()  # evaluation writes nothing until the end: a signal stops at once
     faults.EngineWatchdog.start()
     try:
-        return evaluate(parse_args(sys.argv[1:] if argv is None else argv))
+        return evaluate(parse_args(sys.argv[1:] if argv is None else argv), signals)
     except (UsageError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

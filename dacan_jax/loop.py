@@ -353,11 +353,15 @@ def collect_and_learn(env: gym.Env, agent: Agent, state: Any, buffer, seed: int,
 
 
 def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000,
-                    record_first: bool = False) -> tuple[list[dict], list[np.ndarray]]:
+                    record_first: bool = False, check_stop: Callable[[], None] | None = None
+                    ) -> tuple[list[dict], list[np.ndarray]]:
     """Run ``episodes`` episodes of the greedy policy (no noise, argmax discrete action).
 
     Returns one dict per episode (``return``, ``length`` and ``kills`` where the env reports them)
-    and, with ``record_first``, the first episode's frames from ``env.render()``.
+    and, with ``record_first``, the first episode's frames from ``env.render()``. ``check_stop`` is
+    called before every step (:meth:`dacan_jax.faults.StopSignals.check`): a stop signal's exception
+    can be raised inside a callback that Python ignores exceptions from (a garbage collector callback),
+    and the request it recorded is then honoured here.
     """
     key = jax.random.key(seed)
     noise_state = agent.init_noise(key)
@@ -369,6 +373,8 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
             frames.append(env.render())
         done, total, length = False, 0.0, 0
         while not done:
+            if check_stop is not None:
+                check_stop()
             action, noise_state = agent.act(state, obs, noise_state, key, False)
             obs, reward, terminated, truncated, info = env.step(agent.to_env_action(int(action.discrete), np.asarray(action.continuous)))
             total += float(reward)
