@@ -12,10 +12,10 @@ import importlib.util
 import math
 import typing
 from dataclasses import dataclass, field
-from typing import Any, List, Optional
+from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from omegaconf import MISSING, ListConfig
 
 from dacan_jax.agents import REGISTRY
 from dacan_jax.envs import DoomEnvConfig
@@ -56,6 +56,9 @@ NoiseConf = structured("NoiseConf", NoiseConfig())
 EnvConf = structured("EnvConf", DoomEnvConfig(), skip=("seed",), extra=(
     ("num_envs", int, field(default=1)),  # engines stepped together, one batched act per step (threads)
     ("reward_scale", float, field(default=1.0)),  # rewards times this enter the replay buffer; returns are reported raw
+    # A gymnasium id to train on in place of the ViZDoom scenario (experiment=gymnasium), and gym.make's kwargs.
+    ("id", Optional[str], field(default=None)),
+    ("kwargs", Dict[str, Any], field(default_factory=dict)),
 ))
 
 
@@ -129,7 +132,7 @@ def register() -> None:
         store.store(group="agent", name=f"{name}_schema", node=schema)
 
 
-HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale")  # the trainer's, not the engine's
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "id", "kwargs")  # the trainer's, not the engine's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
@@ -158,6 +161,8 @@ def to_agent_config(agent):
         value = getattr(agent, f.name)
         if f.name == "noise":
             value = NoiseConfig(**{n.name: getattr(value, n.name) for n in dataclasses.fields(NoiseConfig)})
+        elif isinstance(value, ListConfig):  # a tuple field (P-DQN's initial_parameters)
+            value = tuple(value)
         values[f.name] = value
     return config_cls(**values)
 
@@ -193,3 +198,15 @@ def validate(cfg: Config) -> None:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_env_config(cfg.env, cfg.seed).validate()
     to_agent_config(cfg.agent).validate()
+    from dacan_jax.envs.factory import GYMNASIUM_AGENTS, is_gymnasium
+
+    if is_gymnasium(cfg.env):
+        from dacan_jax.envs.gymnasium_env import check_registered
+
+        check_registered(cfg.env.id)
+        if cfg.agent.name not in GYMNASIUM_AGENTS:
+            raise ValueError(f"agent={cfg.agent.name} maps its actions onto ViZDoom's buttons and cannot train on "
+                             f"env.id={cfg.env.id!r}; valid there: {', '.join(GYMNASIUM_AGENTS)}")
+        if cfg.env.num_envs != 1:
+            raise ValueError(f"env.num_envs={cfg.env.num_envs}; a gymnasium environment runs one at a time (env.num_envs=1)")
+

@@ -90,7 +90,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
     from dacan_jax.checkpointing import Checkpointer, checkpoint_steps
-    from dacan_jax.envs import doom_spec
+    from dacan_jax.envs.factory import environment
 
     run_dir = Path(run_dir).resolve()
     steps = checkpoint_steps(run_dir)
@@ -99,7 +99,7 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     if step is not None and step not in steps:
         raise UsageError(f"checkpoint={step} is not in {run_dir / 'checkpoints'}; valid: {', '.join(map(str, steps))}")
     cfg = load_config(run_dir)
-    agent = make(cfg.agent.name, doom_spec(config_lib.to_env_config(cfg.env, cfg.seed)), config_lib.to_agent_config(cfg.agent))
+    agent = make(cfg.agent.name, environment(cfg.env, cfg.seed).spec, config_lib.to_agent_config(cfg.agent))
     template = jax.jit(agent.init)(jax.random.key(0))  # one program: faster than op by op (train.py)
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
     if step is None:  # the newest that restores
@@ -155,8 +155,7 @@ def write_video(frames: list[np.ndarray], path: Path, fps: float) -> None:
 
 
 def evaluate(args: dict, signals=None) -> int:
-    from dacan_jax import config as config_lib
-    from dacan_jax.envs import HybridDoomEnv
+    from dacan_jax.envs.factory import environment
     from dacan_jax.loop import greedy_episodes
 
     if args["policy"]:
@@ -174,10 +173,18 @@ def evaluate(args: dict, signals=None) -> int:
         out_dir = run_dir / "evaluation"
         json_path, video_path = out_dir / f"step_{run.step}.json", out_dir / f"step_{run.step}.{args['video_format']}"
         where, name = run_dir, run_dir.name
-    env_config = config_lib.to_env_config(run.config.env, args["seed"])
-    print(f"evaluating {run.config.agent.name} on {env_config.scenario} from {where} at step {run.step}, "
+    described = environment(run.config.env, args["seed"])
+    print(f"evaluating {run.config.agent.name} on {described.name} from {where} at step {run.step}, "
           f"{args['episodes']} greedy episodes", flush=True)
-    env = HybridDoomEnv(env_config, render_mode="rgb_array")
+    # ViZDoom renders its own screen; a gymnasium environment renders only when a video is asked for.
+    render_mode = "rgb_array" if described.vizdoom or args["video"] else None
+    try:
+        env = described.make(args["seed"], render_mode=render_mode)
+    except Exception as error:
+        if render_mode is None:
+            raise
+        raise UsageError(f"video=true: {described.name} cannot render rgb_array frames ({type(error).__name__}: "
+                         f"{(str(error).splitlines() or [''])[0]})") from None
     try:
         results, frames = greedy_episodes(env, run.agent, run.state, args["episodes"], seed=args["seed"],
                                           record_first=args["video"],
@@ -190,8 +197,7 @@ def evaluate(args: dict, signals=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     if args["video"]:
         video = video_path
-        fps = 35 / env_config.frame_skip  # ViZDoom runs at 35 tics a second; one frame per agent step
-        write_video(frames, video, fps)
+        write_video(frames, video, described.fps)  # one frame per agent step (ViZDoom: 35 tics a second / frame skip)
         summary["video"] = str(video.relative_to(out_dir.parent if not args["policy"] else out_dir))
         summary["video_frames"] = len(frames)
     json_path.write_text(json.dumps(summary, indent=2))

@@ -56,13 +56,34 @@ class Dense(nn.Module):
         return linear(x, weight) + bias
 
 
+def is_vector(obs_shape: tuple[int, ...]) -> bool:
+    """Whether observations of this (unbatched) shape are state vectors (an MLP torso), not frame stacks."""
+    return len(obs_shape) == 1
+
+
+def dummy_obs(obs_shape: tuple[int, ...]) -> jax.Array:
+    """A batch of one zero observation, of the dtype the torso takes (uint8 frames, float32 vectors)."""
+    return jnp.zeros((1, *obs_shape), jnp.float32 if is_vector(obs_shape) else jnp.uint8)
+
+
 class BaseNetwork(nn.Module):
-    """The paper's base layers 1-4 (section 10). Takes uint8 frames (B, H, W, S)."""
+    """The torso, chosen here from the observation's rank and nowhere else (no agent learns which it got):
+
+    - frames (B, H, W, S) uint8: the paper's base layers 1-4 (section 10), conv 32 8x8/4, conv 64 4x4/2,
+      conv 32 3x3/1, dense ``features``, all ReLU;
+    - state vectors (B, d) float32 (Platform, any gymnasium Box observation): ``vector_layers`` dense
+      ReLU layers of ``features`` units (an MLP)."""
 
     features: int = 1568
+    vector_layers: int = 1
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
+        if obs.ndim == 2:
+            x = obs.astype(jnp.float32)
+            for _ in range(self.vector_layers):
+                x = nn.relu(Dense(self.features)(x))
+            return x
         x = obs.astype(jnp.float32) / 255.0  # sigma: pixels in [0, 1]
         x = nn.relu(nn.Conv(32, (8, 8), (4, 4), padding="VALID", kernel_init=xavier)(x))
         x = nn.relu(nn.Conv(64, (4, 4), (2, 2), padding="VALID", kernel_init=xavier)(x))
@@ -269,7 +290,7 @@ class HybridNetworks:
 
     def init(self, key: jax.Array, obs_shape: tuple[int, ...]) -> HybridParams:
         k_critic, k_discrete, k_continuous = jax.random.split(key, 3)
-        obs = jnp.zeros((1, *obs_shape), jnp.uint8)
+        obs = dummy_obs(obs_shape)
         actions = jnp.zeros((1, self.num_continuous), jnp.float32)
         critic = self.init_critic(k_critic, obs, actions)
         actor_input = self.features(critic, obs) if self.shared_torso else obs
@@ -354,7 +375,7 @@ class ActorCriticNetworks:
 
     def init(self, key: jax.Array, obs_shape: tuple[int, ...]) -> ActorCriticParams:
         k_critic, k_actors = jax.random.split(key)
-        obs = jnp.zeros((1, *obs_shape), jnp.uint8)
+        obs = dummy_obs(obs_shape)
         critic = self.critic.init(k_critic, obs, jnp.zeros((1, self.num_actions), jnp.float32))
         actor_input = self.critic.apply(critic, obs, method=Critic.features) if self.shared_torso else obs
         actors = jax.vmap(self.actor.init, in_axes=(0, None))(jax.random.split(k_actors, self.num_actions), actor_input)

@@ -44,10 +44,11 @@ def read_by_act(agent, state, obs_shape: tuple[int, ...]) -> list[bool]:
     the actors, not the critic's heads): a liveness pass, from the outputs back, over the jaxpr of ``act``
     with the parameters as its inputs. An input of a nested call counts as read, so it errs toward keeping."""
     import jax
-    import jax.numpy as jnp
 
     leaves, treedef = jax.tree.flatten(state.params.online)
-    obs, key = jnp.zeros(obs_shape, jnp.uint8), jax.random.key(0)
+    from dacan_jax.networks import dummy_obs
+
+    obs, key = dummy_obs(obs_shape)[0], jax.random.key(0)
     noise = agent.init_noise(key)
 
     def act(*online):
@@ -68,17 +69,16 @@ def export(run_dir: str | Path, out: str | Path, step: int | None = None) -> Pat
     import jax
     from omegaconf import OmegaConf
 
-    from dacan_jax import config as config_lib
-    from dacan_jax.envs import doom_spec
+    from dacan_jax.envs.factory import env_name, environment
     from dacan_jax.evaluate import load_run
 
     run_dir = Path(run_dir).resolve()
     run = load_run(run_dir, step)
     leaves = jax.tree.leaves(run.state.params.online)
-    obs_shape = doom_spec(config_lib.to_env_config(run.config.env, run.config.seed)).obs_shape
+    obs_shape = environment(run.config.env, run.config.seed).spec.obs_shape
     kept = read_by_act(run.agent, run.state, obs_shape)
     provenance = run_dir / "provenance.json"
-    meta = {"format": FORMAT, "agent": run.config.agent.name, "experiment": run.config.env.scenario,
+    meta = {"format": FORMAT, "agent": run.config.agent.name, "experiment": env_name(run.config.env),
             "config": OmegaConf.to_container(run.config, resolve=True), "step": run.step,
             "episodes": int(run.meta.get("episodes", 0)), "run": run_dir.name,
             "provenance": json.loads(provenance.read_text()) if provenance.exists() else None,
@@ -112,7 +112,7 @@ def load(name: str | Path) -> Policy:
 
     from dacan_jax import config as config_lib
     from dacan_jax.agents import make
-    from dacan_jax.envs import doom_spec
+    from dacan_jax.envs.factory import environment
 
     path = resolve(str(name))
     try:
@@ -125,7 +125,7 @@ def load(name: str | Path) -> Policy:
     if meta.get("format") != FORMAT:
         raise UsageError(f"policy file {path} has format {meta.get('format')!r}; this version reads {FORMAT!r}")
     cfg = OmegaConf.merge(OmegaConf.structured(config_lib.Config), OmegaConf.create(meta["config"]))
-    agent = make(cfg.agent.name, doom_spec(config_lib.to_env_config(cfg.env, cfg.seed)),
+    agent = make(cfg.agent.name, environment(cfg.env, cfg.seed).spec,
                  config_lib.to_agent_config(cfg.agent))
     state = jax.jit(agent.init)(jax.random.key(0))
     leaves, treedef = jax.tree.flatten(state.params.online)

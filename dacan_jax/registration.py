@@ -1,5 +1,6 @@
 """gymnasium ids for the paper's two scenarios: ``gymnasium.make("dacan_jax/DefendTheCenter-v0")`` and
-``"dacan_jax/DeadlyCorridor-v0"`` after ``import dacan_jax``; keyword arguments are
+``"dacan_jax/DeadlyCorridor-v0"`` after ``import dacan_jax`` (and the probe environment,
+``"dacan_jax/HybridProbe-v0"``); keyword arguments are
 :class:`~dacan_jax.envs.DoomEnvConfig` fields (``frame_skip=4``, ``render_hud=True``, ``seed=3``).
 
 The ids are registered with an entry point given by name, so registering them loads no engine.
@@ -29,7 +30,15 @@ def make_doom_env(scenario: str, render_mode: str | None = None, **config):
     return HybridDoomEnv(DoomEnvConfig(scenario=scenario, **{**ID_DEFAULTS, **config}), render_mode=render_mode)
 
 
+# The project's probe (dacan_jax.envs.probe, frames of size x size flattened to a state vector by
+# experiment=gymnasium): a Tuple(Discrete, Box) environment that is not Platform, learnt in seconds.
+PROBE_ID = "dacan_jax/HybridProbe-v0"
+
+
 def register() -> None:
+    if PROBE_ID not in gym.registry:
+        gym.register(id=PROBE_ID, entry_point="dacan_jax.envs.probe:HybridProbeEnv", kwargs={"size": 6, "delay": 1},
+                     disable_env_checker=True)
     for name, scenario in SCENARIO_IDS.items():
         env_id = f"dacan_jax/{name}-v0"
         if env_id not in gym.registry:

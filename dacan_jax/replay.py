@@ -261,6 +261,35 @@ class ReplayBuffer:
         return self.gather(self.sample_indices(batch_size))
 
 
+class VectorReplayBuffer(ReplayBuffer):
+    """The same ring buffer, sampling, n-step windows and checkpoints for float32 state vectors (Platform,
+    any gymnasium Box observation): a slot holds the state s_t itself (no stack to rebuild), and an
+    episode's final state takes one extra slot, as a final frame does above."""
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], num_continuous: int, seed: int = 0,
+                 n_step: int = 1, gamma: float = 0.99):
+        super().__init__(capacity, (1,), 1, num_continuous, seed=seed, n_step=n_step, gamma=gamma)
+        self.frame_shape = tuple(obs_shape)
+        self.frames = np.zeros((self.capacity, *self.frame_shape), dtype=np.float32)
+
+    def _stack(self, newest: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+        return self.frames[newest % self.capacity]
+
+    def newest_frame(self, obs: np.ndarray) -> np.ndarray:
+        return obs
+
+
+def make_buffer(num_envs: int, capacity: int, frame_shape: tuple[int, ...], frame_stack: int, num_continuous: int,
+                vector: bool = False, **kwargs):
+    """The trainer's buffer: a :class:`VectorReplayBuffer` for state vectors, else a frame-sharing
+    :class:`ReplayBuffer` for one engine or a :class:`ReplayPool` for several."""
+    if vector:
+        return VectorReplayBuffer(capacity, frame_shape, num_continuous, **kwargs)
+    if num_envs == 1:
+        return ReplayBuffer(capacity, frame_shape, frame_stack, num_continuous, **kwargs)
+    return ReplayPool(num_envs, capacity, frame_shape, frame_stack, num_continuous, **kwargs)
+
+
 class ReplayPool:
     """One :class:`ReplayBuffer` per environment of ``env.num_envs`` (each keeps its episodes contiguous,
     which the frame stacks need), sampled as one: a batch draws from each buffer in proportion to the

@@ -181,14 +181,14 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     installed (the CLI installs one before anything else), else one is installed here. ``resume``:
     continue from the newest checkpoint in ``run_dir`` (as ``cfg.resume`` does; a multirun job
     whose directory holds one)."""
-    import dataclasses
 
     from dacan_jax import config as config_lib
     from dacan_jax import faults
     from dacan_jax.agents import make
-    from dacan_jax.envs import HybridDoomEnv, doom_spec
+    from dacan_jax.envs.factory import env_name, environment
     from dacan_jax.envs.vector import ThreadedEnvs
-    from dacan_jax.replay import ReplayBuffer, ReplayPool
+    from dacan_jax.networks import is_vector
+    from dacan_jax.replay import make_buffer
 
     # Hydra routes INFO logs to the console: orbax logs every file it renames, jax its backends.
     for name in ("absl", "jax"):
@@ -201,29 +201,24 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     resuming = cfg.resume is not None or resume
     checkpointer = Checkpointer(run_dir / "checkpoints", cfg.checkpoint.keep, cfg.checkpoint.save_buffer)
     if not resuming:
-        print(f"training {cfg.agent.name} on {cfg.env.scenario}; run directory {run_dir}", flush=True)
+        print(f"training {cfg.agent.name} on {env_name(cfg.env)}; run directory {run_dir}", flush=True)
 
     # A resumed run keeps the seeding its checkpoint was made with (dacan_jax.seeding).
     streams = SeedStreams(cfg.seed, saved_seeding(checkpointer) if resuming else seeding.VERSION)
-    env_config = config_lib.to_env_config(cfg.env, streams.engine_seed(0))
+    env = environment(cfg.env, streams.engine_seed(0))
     agent_config = config_lib.to_agent_config(cfg.agent)
-    agent = make(cfg.agent.name, doom_spec(env_config), agent_config)  # before the engine
+    agent = make(cfg.agent.name, env.spec, agent_config)  # before the engine
     num_envs = cfg.env.num_envs
-    frame_shape = env_config.frame_shape
     # The buffer forms n-step transitions with the agent's own gamma.
     n_step = {"n_step": getattr(agent_config, "n_step", 1), "gamma": getattr(agent_config, "gamma", 0.99)}
-    if num_envs == 1:
-        buffer = ReplayBuffer(cfg.buffer.capacity, frame_shape, env_config.frame_stack, agent.action_spec.num_continuous,
-                              seed=streams.replay_seed(), **n_step)
-    else:
-        buffer = ReplayPool(num_envs, cfg.buffer.capacity, frame_shape, env_config.frame_stack,
-                            agent.action_spec.num_continuous, seed=streams.replay_seed(), **n_step)
+    buffer = make_buffer(num_envs, cfg.buffer.capacity, env.frame_shape, env.frame_stack, agent.action_spec.num_continuous,
+                         vector=is_vector(env.spec.obs_shape), seed=streams.replay_seed(), **n_step)
     own_signals = signals is None
     signals = faults.StopSignals() if own_signals else signals
     faults.EngineWatchdog.start()  # ends the engines even if this process is SIGKILLed
     envs = None
     try:
-        envs = ThreadedEnvs(lambda i: HybridDoomEnv(dataclasses.replace(env_config, seed=streams.engine_seed(i))), num_envs)
+        envs = ThreadedEnvs(lambda i: env.make(streams.engine_seed(i)), num_envs)
         # Compiled as one program: the same bits as op-by-op init (tested), seconds less startup.
         state = jax.jit(agent.init)(streams.init_key())
         meta = {"env_step": 0, "episodes": 0, "wall_time": 0.0}
@@ -251,6 +246,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from dacan_jax import faults
+    from dacan_jax.envs.factory import env_name
     from dacan_jax.faults import NonFiniteUpdates, NonFiniteWatch
     from dacan_jax.loop import Callbacks, Learner, Position, Schedule, run_loop
 
@@ -266,7 +262,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     log = MetricsLog(run_dir, resume_step=position.step if resuming else None, wandb=wandb)
     wall_offset = float(meta["wall_time"])
     start = time.perf_counter()
-    title = f"{cfg.agent.name} on {cfg.env.scenario} (seed {cfg.seed})"
+    title = f"{cfg.agent.name} on {env_name(cfg.env)} (seed {cfg.seed})"
     learner = Learner(agent, state, overlap=cfg.train.overlap)
     if learner.acting_device is not None:
         print(f"train.overlap: acting on {learner.acting_device} while {learner.update_device} updates", flush=True)
@@ -286,7 +282,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     watch = NonFiniteWatch(int(cfg.train.max_nonfinite_updates))
     restarts_before = sum(getattr(env, "engine_restarts", 0) for env in envs.envs)
     recent_returns = collections.deque((float(r["return"]) for r in log.last_episodes), maxlen=100)
-    recent_kills = collections.deque((float(r["kills"]) for r in log.last_episodes), maxlen=100)
+    recent_kills = collections.deque((float(r["kills"]) for r in log.last_episodes if r.get("kills") not in (None, "")),
+                                     maxlen=100)  # none where the environment counts no kills (Platform)
     saved = {"step": meta.get("restored_step", checkpointer.manager.latest_step())}
 
     def wall() -> float:
@@ -323,11 +320,12 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     def on_episode(end) -> None:
         info = end.info
         log.write(kind="episode", step=end.step, wall_time=wall(), episode=end.episode,
-                  **{"return": end.episode_return}, kills=info["kills"], length=end.length,
+                  **{"return": end.episode_return}, kills=info.get("kills"), length=end.length,
                   ammo=info.get("ammo"), health=info.get("health"), engine_restarts=engine_restarts())
         diagnostics.on_episode_end(end.env_index)
         recent_returns.append(end.episode_return)
-        recent_kills.append(info["kills"])
+        if "kills" in info:
+            recent_kills.append(info["kills"])
 
     def on_log(step: int, updates: int, metrics: dict, rate: float) -> None:
         values = {k: float(metrics[k]) for k in LOGGED_METRICS if k in metrics}  # fetched here only
@@ -335,8 +333,9 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         watch.check()
         values["skipped_updates"] = skipped_updates()
         log.write(kind="train", step=step, wall_time=wall(), updates=updates, steps_per_s=rate, **values)
+        kills = f"| kills {np.mean(recent_kills):.2f} " if recent_kills else ""
         line = (f"step {step} | {rate:.0f} steps/s | return {np.mean(recent_returns or [0]):.2f} "
-                f"| kills {np.mean(recent_kills or [0]):.2f} | critic loss {values['critic_loss']:.4f}")
+                f"{kills}| critic loss {values['critic_loss']:.4f}")
         progress.update(task, info=line)
         if not sys.stdout.isatty():
             print(line, flush=True)
@@ -370,9 +369,9 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     if result.stopped and final_saved:
         print(f"stopped by {signals.requested} at step {step}; checkpoint saved in {run_dir / 'checkpoints' / str(step)}. "
               f"Resume with: python -m dacan_jax.train {shlex.quote(f'resume={run_dir}')}", flush=True)
-    mean_kills = np.mean(recent_kills) if recent_kills else float("nan")
+    kills = f", mean kills {np.mean(recent_kills):.2f}" if recent_kills else ""
     print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
-          f"episodes {np.mean(recent_returns or [float('nan')]):.2f}, mean kills {mean_kills:.2f}", flush=True)
+          f"episodes {np.mean(recent_returns or [float('nan')]):.3f}{kills}", flush=True)
     if not final_saved:
         raise RunFailed(f"the final checkpoint (step {step}) could not be written; {newest_checkpoint()}")
     return faults.exit_code(signals.requested) if result.stopped else 0

@@ -15,7 +15,7 @@ import numpy as np
 
 
 class EnvSpec(NamedTuple):
-    obs_shape: tuple[int, ...]  # (height, width, frame_stack), uint8
+    obs_shape: tuple[int, ...]  # (height, width, frame_stack) uint8 frames, or (d,) float32 state vectors
     num_discrete: int  # k discrete actions
     num_continuous: int  # n continuous actions in [-1, 1]
     # What the baselines need to map their own actions onto the environment's: the names of the
@@ -27,6 +27,9 @@ class EnvSpec(NamedTuple):
     # actions by "union" or "product" (see :func:`make_turn_actions`). None: not discretised.
     discretised_turns: tuple[float, ...] | None = None
     turn_combine: str = "union"
+    # Which of the n continuous entries parameterise which discrete action (Platform: ((0,), (1,), (2,))),
+    # for MP-DQN's passes; None where every discrete action reads all n (ViZDoom's turn).
+    parameter_blocks: tuple[tuple[int, ...], ...] | None = None
 
 
 class Action(NamedTuple):
@@ -35,12 +38,12 @@ class Action(NamedTuple):
 
 
 class Batch(NamedTuple):
-    obs: np.ndarray  # (B, H, W, S) uint8
+    obs: np.ndarray  # (B, H, W, S) uint8, or (B, d) float32 state vectors
     action_discrete: np.ndarray  # (B,) int32
     action_continuous: np.ndarray  # (B, n) float32
     reward: np.ndarray  # (B,) float32
     terminated: np.ndarray  # (B,) float32: 1 where s_{t+1} is terminal (no bootstrap)
-    next_obs: np.ndarray  # (B, H, W, S) uint8
+    next_obs: np.ndarray  # as obs
     # (B,) float32 gamma^k for an n-step batch (k steps to ``next_obs``); None for one-step batches,
     # whose targets use the agent's gamma (see ``agents.base.bootstrap_discount``).
     discount: np.ndarray | None = None

@@ -28,9 +28,11 @@ def summarise(run_dir: Path) -> dict:
     steps, wall = int(meta["env_step"]), float(meta["wall_time"])
     config = yaml.safe_load((run_dir / ".hydra" / "config.yaml").read_text())
     overrides = yaml.safe_load((run_dir / ".hydra" / "overrides.yaml").read_text()) or []
-    return {
+    kills = [float(r["kills"]) for r in episodes if r.get("kills") not in (None, "")]  # ViZDoom's; none elsewhere
+    last_kills = kills[-100:] if len(kills) == len(episodes) else []
+    summary = {
         "agent": config["agent"]["name"],
-        "experiment": config["env"]["scenario"],
+        "experiment": config["env"].get("id") or config["env"]["scenario"],
         "seed": int(config["seed"]),
         "overrides": [o for o in overrides if not o.startswith(("hydra.", "resume="))],
         "run": run_dir.name,  # the run directory's name only: no path of the machine that made it
@@ -38,17 +40,17 @@ def summarise(run_dir: Path) -> dict:
         "episodes": len(episodes),
         "wall_time_s": round(wall, 1),
         "agent_steps_per_s": round(steps / wall, 1),
-        "last_100_episodes": {
-            "mean_return": round(float(np.mean([float(r["return"]) for r in last])), 3),
-            "mean_kills": round(float(np.mean([float(r["kills"]) for r in last])), 3),
-            "std_kills": round(float(np.std([float(r["kills"]) for r in last])), 3),
-        },
-        "first_100_episodes_mean_kills": round(float(np.mean([float(r["kills"]) for r in episodes[:100]])), 3),
+        "last_100_episodes": {"mean_return": round(float(np.mean([float(r["return"]) for r in last])), 3)},
         # which code and seeding version made each part of the run (train writes it; absent in older runs)
         "provenance": (json.loads((run_dir / "provenance.json").read_text())
                        if (run_dir / "provenance.json").exists() else None),
         "seeding": int(meta.get("seeding", 1)),
     }
+    if last_kills:
+        summary["last_100_episodes"]["mean_kills"] = round(float(np.mean(last_kills)), 3)
+        summary["last_100_episodes"]["std_kills"] = round(float(np.std(last_kills)), 3)
+        summary["first_100_episodes_mean_kills"] = round(float(np.mean(kills[:100])), 3)
+    return summary
 
 
 def main() -> None:
@@ -59,7 +61,7 @@ def main() -> None:
     evaluations = sorted((run_dir / "evaluation").glob("step_*.json"), key=lambda p: int(p.stem.split("_")[1]))
     if evaluations:
         evaluation = json.loads(evaluations[-1].read_text())
-        summary["greedy_evaluation"] = {k: evaluation[k] for k in ("checkpoint_step", "episodes", "return", "kills", "length")}
+        summary["greedy_evaluation"] = {k: evaluation[k] for k in ("checkpoint_step", "episodes", "return", "kills", "length") if k in evaluation}
         evaluation = {k: (Path(v).name if isinstance(v, str) and v.startswith("/") else v) for k, v in evaluation.items()}
         (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2) + "\n")
         for video in (evaluations[-1].with_suffix(".mp4"), evaluations[-1].with_suffix(".gif")):

@@ -17,6 +17,7 @@ from dacan_jax.agents.ddqn import DdqnConfig, DdqnState, make_ddqn
 from dacan_jax.agents.hybrid_sac import HybridSacConfig, HybridSacState, make_hybrid_sac
 from dacan_jax.agents.maddpg import MaddpgConfig, make_maddpg
 from dacan_jax.agents.nnc import NncConfig, NncState, make_nnc
+from dacan_jax.agents.pdqn import MpdqnConfig, PdqnConfig, PdqnState, make_mpdqn, make_pdqn
 from dacan_jax.types import EnvSpec
 
 # name -> (factory, default config class). Baselines register here too.
@@ -27,6 +28,8 @@ REGISTRY: dict[str, tuple[Callable[[EnvSpec, Any], Agent], type]] = {
     "maddpg": (make_maddpg, MaddpgConfig),
     "nnc": (make_nnc, NncConfig),
     "hybrid_sac": (make_hybrid_sac, HybridSacConfig),
+    "pdqn": (make_pdqn, PdqnConfig),
+    "mpdqn": (make_mpdqn, MpdqnConfig),
 }
 
 
@@ -43,6 +46,6 @@ def make(name: str, env_spec: EnvSpec, config: Any | None = None) -> Agent:
 
 __all__ = [
     "REGISTRY", "Action", "ActionSpec", "Agent", "DacanConfig", "DacanState", "DdpgConfig", "DdpgState", "DdqnConfig",
-    "DdqnState", "HybridSacConfig", "HybridSacState", "MaddpgConfig", "NncConfig", "NncState", "OnlineAndTarget", "make", "make_dacan", "make_ddpg",
-    "make_ddqn", "make_hybrid_sac", "make_maddpg", "make_nnc",
+    "DdqnState", "HybridSacConfig", "HybridSacState", "MaddpgConfig", "MpdqnConfig", "NncConfig", "NncState", "OnlineAndTarget", "PdqnConfig", "PdqnState", "make", "make_dacan", "make_ddpg",
+    "make_ddqn", "make_hybrid_sac", "make_maddpg", "make_mpdqn", "make_nnc", "make_pdqn",
 ]

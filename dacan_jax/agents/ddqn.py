@@ -33,7 +33,7 @@ from dacan_jax.agents.base import (
     make_update_step,
     validate_common,
 )
-from dacan_jax.networks import QNetwork
+from dacan_jax.networks import QNetwork, dummy_obs
 from dacan_jax.types import Batch, EnvSpec
 
 
@@ -108,7 +108,7 @@ def make_ddqn(env_spec: EnvSpec, config: DdqnConfig = DdqnConfig()) -> Agent:
 
     def init(key: jax.Array) -> DdqnState:
         k_params, k_state = jax.random.split(key)
-        online = network.init(k_params, jnp.zeros((1, *env_spec.obs_shape), jnp.uint8))
+        online = network.init(k_params, dummy_obs(env_spec.obs_shape))
         return DdqnState(OnlineAndTarget(online, jax.tree.map(jnp.copy, online)), optimizer.init(online),
                          jnp.zeros((), jnp.int32), k_state)
 

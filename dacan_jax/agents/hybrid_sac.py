@@ -46,7 +46,7 @@ from dacan_jax.agents.base import (
     polyak,
     validate_common,
 )
-from dacan_jax.networks import Critic, Dense
+from dacan_jax.networks import Critic, Dense, dummy_obs
 from dacan_jax.types import Batch, EnvSpec
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -191,7 +191,7 @@ def make_hybrid_sac(env_spec: EnvSpec, config: HybridSacConfig = HybridSacConfig
 
     def init(key: jax.Array) -> HybridSacState:
         k_critic, k_policy, k_state = jax.random.split(key, 3)
-        obs = jnp.zeros((1, *env_spec.obs_shape), jnp.uint8)
+        obs = dummy_obs(env_spec.obs_shape)
         critic_params = critic.init(k_critic, obs, jnp.zeros((1, n), jnp.float32))
         policy_params = policy.init(k_policy, features(critic_params, obs))
         log_alpha = jnp.full((2,), math.log(config.initial_alpha), jnp.float32)

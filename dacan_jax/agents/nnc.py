@@ -40,7 +40,7 @@ from dacan_jax.agents.ddqn import (
     linear_epsilon,
     q_learning_loss,
 )
-from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams, QNetwork
+from dacan_jax.networks import ActorCriticNetworks, ActorCriticParams, QNetwork, dummy_obs
 from dacan_jax.noise import NoiseConfig, make_noise
 from dacan_jax.types import Batch, EnvSpec
 
@@ -124,7 +124,7 @@ def make_nnc(env_spec: EnvSpec, config: NncConfig = NncConfig()) -> Agent:
 
     def init(key: jax.Array) -> NncState:
         k_q, k_ac, k_state = jax.random.split(key, 3)
-        online = NncParams(q_network.init(k_q, jnp.zeros((1, *env_spec.obs_shape), jnp.uint8)),
+        online = NncParams(q_network.init(k_q, dummy_obs(env_spec.obs_shape)),
                            actor_critic.init(k_ac, env_spec.obs_shape))
         opt_states = NncOptStates(q_opt.init(online.q), ActorCriticOptStates(critic_opt.init(online.actor_critic.critic),
                                                                              actor_opt.init(online.actor_critic.actors)))

@@ -2,6 +2,8 @@ defaults:
   - base_config
   - experiment: defend_the_center
   - agent: dacan
+  # an agent's settings for one experiment (its widths on state vectors), where experiment_agent/ has them
+  - optional experiment_agent: ${experiment}_${agent}
   - _self_
 
 hydra:

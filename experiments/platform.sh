@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Platform (docs/platform.md): 10 seeds of each agent at the literature's budget (20,000 training episodes) and
+# evaluation (1,000 greedy episodes), in two lanes that share the machine: `bash experiments/platform.sh A` and
+# `bash experiments/platform.sh B`, each in the background (pip install -e ".[platform]" first).
+#
+# As experiments/fig3.sh: each run trains into $RUNS/<name>, is evaluated and summarised into $RESULTS/<name>/; a run
+# with a summary.json is skipped, one with a checkpoint resumes. Run from a checkout of a fixed commit.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${RUNS:-runs/platform}
+RESULTS=${RESULTS:-experiments/results/platform}
+mkdir -p "$RUNS" "$RESULTS"
+
+run() {  # run NAME OVERRIDES...
+  local name=$1; shift
+  local dir=$RUNS/$name
+  if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
+  if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
+    python -m dacan_jax.train "resume=$dir" || return
+  else
+    python -m dacan_jax.train experiment=platform "$@" "hydra.run.dir=$dir" || return
+  fi
+  python -m dacan_jax.evaluate "run=$dir" episodes=1000 && python experiments/summarise.py "$dir" "$name" "$RESULTS"
+}
+
+# Lane A takes the even seeds, lane B the odd ones; each goes through the agents seed by seed, so that a lane
+# stopped part-way leaves every agent with the same seeds.
+case "${1:-}" in
+  A) seeds=(0 2 4 6 8) ;;
+  B) seeds=(1 3 5 7 9) ;;
+  *) echo "usage: bash experiments/platform.sh A|B" >&2; exit 2 ;;
+esac
+for seed in "${seeds[@]}"; do
+  for agent in mpdqn pdqn dacan hybrid_sac dacan_paper; do
+    run "${agent}_seed${seed}" "agent=$agent" "seed=$seed"
+  done
+done
