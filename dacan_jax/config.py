@@ -132,12 +132,15 @@ def register() -> None:
         store.store(group="agent", name=f"{name}_schema", node=schema)
 
 
+# DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
+BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
+
 HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "id", "kwargs")  # the trainer's, not the engine's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
     fields = {f.name: getattr(env, f.name) for f in dataclasses.fields(EnvConf) if f.name not in HOST_ONLY_ENV_FIELDS}
-    for name in ("discrete_actions", "discretised_turns"):
+    for name in ("discrete_actions", "discretised_turns", "continuous_buttons"):
         fields[name] = None if fields[name] is None else tuple(fields[name])
     return DoomEnvConfig(seed=seed, **fields)
 
@@ -196,8 +199,13 @@ def validate(cfg: Config) -> None:
         raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
-    to_env_config(cfg.env, cfg.seed).validate()
+    env_config = to_env_config(cfg.env, cfg.seed)
+    env_config.validate()
     to_agent_config(cfg.agent).validate()
+    if cfg.env.id is None and env_config.moves_continuously and cfg.agent.name in BUTTON_MAPPED_AGENTS:
+        raise ValueError(f"agent={cfg.agent.name} maps its actions onto turns and buttons and cannot walk or strafe "
+                         f"continuously (env.continuous_buttons={list(env_config.continuous_buttons)}); valid: dacan, "
+                         f"hybrid_sac, nnc")
     from dacan_jax.envs.factory import GYMNASIUM_AGENTS, is_gymnasium
 
     if is_gymnasium(cfg.env):

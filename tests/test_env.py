@@ -88,6 +88,41 @@ def test_second_continuous_action_looks_up_and_down(make_env):
     assert abs(info["pitch"] - before_pitch) == pytest.approx(0.25 * 10.0 * 4, abs=0.05)
 
 
+MOVES = ("TURN_LEFT_RIGHT_DELTA", "MOVE_FORWARD_BACKWARD_DELTA", "MOVE_LEFT_RIGHT_DELTA")
+
+
+@pytest.mark.parametrize("action, forward, rightward", [((0.0, 1.0, 0.0), 1, 0), ((0.0, -1.0, 0.0), -1, 0),
+                                                        ((0.0, 0.0, 1.0), 0, 1), ((0.0, 0.0, -1.0), 0, -1)])
+def test_continuous_walk_and_strafe_move_the_player_along_and_across_its_heading(make_env, action, forward, rightward):
+    """n = 3 (turn, walk, strafe), read from the engine's POSITION_X/Y: a positive walk moves the player
+    forward along its heading (ANGLE), a positive strafe to its right, and neither moves it the other way."""
+    env = make_env(scenario="deadly_corridor", discrete_actions=("NoOp", "Shoot"), num_continuous=3, continuous_buttons=MOVES)
+    assert env.action_space.spaces[1].shape == (3,)
+    env.reset(seed=0)
+    for _ in range(2):
+        _, _, _, _, info = env.step((0, np.zeros(3, np.float32)))
+    heading = np.deg2rad(info["angle"])
+    ahead, right = np.array([np.cos(heading), np.sin(heading)]), np.array([np.sin(heading), -np.cos(heading)])
+    before = np.array([info["position_x"], info["position_y"]])
+    _, _, _, _, info = env.step((0, np.array(action, np.float32)))
+    moved = np.array([info["position_x"], info["position_y"]]) - before
+    assert moved @ ahead == pytest.approx(forward * abs(moved @ ahead), abs=1e-3) and abs(moved @ ahead) > 2 * abs(forward) - 1
+    assert moved @ right == pytest.approx(rightward * abs(moved @ right), abs=1e-3) and abs(moved @ right) > 2 * abs(rightward) - 1
+    assert np.linalg.norm(moved) > 2.0  # a full walk or strafe covers ~7 units in 4 tics from standing
+    assert angle_change(np.rad2deg(heading), info["angle"]) == pytest.approx(0.0, abs=0.05)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"num_continuous": 1, "continuous_buttons": ("JUMP_DELTA",)}, "unknown continuous button 'JUMP_DELTA'"),
+    ({"num_continuous": 1, "continuous_buttons": MOVES}, "num_continuous=1 but continuous_buttons names 3 buttons"),
+    ({"num_continuous": 3, "continuous_buttons": MOVES, "max_move_left_right": 0.0}, "max_move_left_right=0.0; it must be a positive"),
+    ({"num_continuous": 3, "continuous_buttons": MOVES, "max_move_forward_backward": -5.0}, "max_move_forward_backward=-5.0"),
+])
+def test_a_bad_continuous_button_or_maximum_is_one_line_before_any_engine(kwargs, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        DoomEnvConfig(scenario="deadly_corridor", **kwargs).validate()
+
+
 def test_timeout_is_truncation_and_death_is_termination(make_env):
     env = make_env(scenario="defend_the_center", episode_timeout=30)
     env.reset(seed=0)

@@ -240,7 +240,12 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["experiment=defend_the_centre"], "unknown experiment 'defend_the_centre'; valid choices: deadly_corridor, defend_the_center"),
+        (["experiment=defend_the_centre"], "unknown experiment 'defend_the_centre'; valid choices: deadly_corridor, "
+                                           "deadly_corridor_continuous, defend_the_center, gymnasium, platform"),
+        (["experiment=deadly_corridor_continuous", "agent=ddpg"], "agent=ddpg maps its actions onto turns and buttons and cannot walk"),
+        (["experiment=deadly_corridor_continuous", "env.num_continuous=1", "env.continuous_buttons=[JUMP_DELTA]"],
+         "unknown continuous button 'JUMP_DELTA'; valid: TURN_LEFT_RIGHT_DELTA, LOOK_UP_DOWN_DELTA,"),
+        (["experiment=deadly_corridor_continuous", "env.max_move_forward_backward=0"], "max_move_forward_backward=0.0; it must be a positive"),
         (["agent=sac"], "unknown agent 'sac'; valid choices: dacan, dacan_paper, ddpg, ddpg_paper, ddqn, ddqn_paper, hybrid_sac,"),
         (["train.total_steps=0"], "train.total_steps=0; it must be a positive integer"),
         (["train.learning_starts=500", "train.total_steps=100"], "train.learning_starts=500 is larger than train.total_steps=100"),
@@ -288,6 +293,20 @@ def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resu
     assert int(episodes[3]["step"]) > step and checkpoint_steps(run_dir)[-1] == int(episodes[-1]["step"])
     assert f"resuming {run_dir} from checkpoint step {step}" in result.stdout
     assert [p["from_step"] for p in json.loads((run_dir / "provenance.json").read_text())] == [0, step]
+
+
+@pytest.mark.parametrize("agent", ["dacan", "hybrid_sac", "nnc"])
+def test_every_agent_with_n_continuous_actions_trains_with_turn_walk_and_strafe_and_resumes(tmp_path, agent):
+    """n = 3 (experiment=deadly_corridor_continuous) through the CLI on the real engine: shapes, a
+    checkpoint, a resume."""
+    run_dir = tmp_path / "run"
+    result = run_train("experiment=deadly_corridor_continuous", f"agent={agent}", "train.total_steps=200",
+                       "checkpoint.every_steps=100", *TINY, f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert checkpoint_steps(run_dir) == [100, 200]
+    result = run_train(f"resume={run_dir}", "train.total_steps=300")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "resuming" in result.stdout and checkpoint_steps(run_dir)[-1] == 300
 
 
 def test_corrupted_checkpoint_is_a_clear_error(tmp_path):

@@ -34,12 +34,22 @@ SCENARIO_DISCRETE_ACTIONS: dict[str, tuple[str, ...]] = {
 }
 DEFAULT_DISCRETE_ACTIONS = ("NoOp", "Shoot", "WalkAndShoot", "Walk")
 
-# Continuous action j drives this delta button; values are degrees per game tic.
+# Continuous action j drives a delta button, at most its maximum per game tic (the config field named here):
+# turning and looking in degrees, walking and strafing in the engine's movement units (the player's walking
+# speed is 25, running 50). Positive values turn right, look down, walk forward and strafe right.
+CONTINUOUS_BUTTON_MAXIMA = {
+    "TURN_LEFT_RIGHT_DELTA": "max_turn_degrees",
+    "LOOK_UP_DOWN_DELTA": "max_look_degrees",
+    "MOVE_FORWARD_BACKWARD_DELTA": "max_move_forward_backward",
+    "MOVE_LEFT_RIGHT_DELTA": "max_move_left_right",
+}
+# The buttons of ``num_continuous`` = 1 or 2 where ``continuous_buttons`` is not given.
 CONTINUOUS_BUTTONS = ("TURN_LEFT_RIGHT_DELTA", "LOOK_UP_DOWN_DELTA")
+MOVEMENT_BUTTONS = ("MOVE_FORWARD_BACKWARD_DELTA", "MOVE_LEFT_RIGHT_DELTA")
 
 # Game variables reported in ``info`` (and ANGLE / PITCH, for tests and analysis).
 INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
-POSE_VARIABLES = ("ANGLE", "PITCH")
+POSE_VARIABLES = ("ANGLE", "PITCH", "POSITION_X", "POSITION_Y")
 INFO_KEYS = (*INFO_VARIABLES, *(v.lower() for v in POSE_VARIABLES))
 
 # An engine that exits or crashes raises one of these from the next call into it.
@@ -63,9 +73,15 @@ class DoomEnvConfig:
 
     scenario: str = "defend_the_center"
     discrete_actions: tuple[str, ...] | None = None  # None: the scenario's preset from the paper.
-    num_continuous: int = 1  # 1: turn; 2: turn and look up/down.
+    num_continuous: int = 1  # 1: turn; 2: turn and look up/down; with continuous_buttons: their number.
+    # The delta buttons of the n continuous actions, in order (CONTINUOUS_BUTTON_MAXIMA); None: the first
+    # num_continuous of (TURN_LEFT_RIGHT_DELTA, LOOK_UP_DOWN_DELTA). Turn, walk and strafe:
+    # (TURN_LEFT_RIGHT_DELTA, MOVE_FORWARD_BACKWARD_DELTA, MOVE_LEFT_RIGHT_DELTA) with num_continuous=3.
+    continuous_buttons: tuple[str, ...] | None = None
     max_turn_degrees: float = 10.0  # per game tic, as the paper ("10 degrees pr. game tick").
     max_look_degrees: float = 10.0
+    max_move_forward_backward: float = 25.0  # movement units per tic: the player's walking speed
+    max_move_left_right: float = 25.0
     frame_skip: int = 4
     frame_stack: int = 4
     frame_height: int = 80
@@ -94,6 +110,16 @@ class DoomEnvConfig:
         """One stored frame: (H, W) grey or (H, W, 3) RGB, as the replay buffer keeps it."""
         return (self.frame_height, self.frame_width) + ((3,) if self.rgb else ())
 
+    def resolved_continuous_buttons(self) -> tuple[str, ...]:
+        if self.continuous_buttons is not None:
+            return tuple(self.continuous_buttons)
+        return CONTINUOUS_BUTTONS[: self.num_continuous]
+
+    @property
+    def moves_continuously(self) -> bool:
+        """Whether a continuous action walks or strafes (which the threshold and turn-table baselines cannot map)."""
+        return any(b in MOVEMENT_BUTTONS for b in self.resolved_continuous_buttons())
+
     def resolved_discretised_turns(self) -> tuple[float, ...] | None:
         if self.discretised_turn_step is not None:
             count = int(round(self.max_turn_degrees / self.discretised_turn_step))
@@ -120,16 +146,28 @@ class DoomEnvConfig:
                 )
         if len(set(actions)) != len(actions):
             raise ValueError(f"discrete_actions has duplicates: {list(actions)}")
-        if self.num_continuous not in (1, 2):
-            raise ValueError(f"num_continuous={self.num_continuous!r}; valid values: 1 (turn) or 2 (turn and look)")
+        if self.continuous_buttons is None:
+            if self.num_continuous not in (1, 2):
+                raise ValueError(f"num_continuous={self.num_continuous!r}; valid values: 1 (turn) or 2 (turn and look), "
+                                 f"or name the buttons in continuous_buttons")
+        else:
+            buttons = list(self.continuous_buttons)
+            for button in buttons:
+                if button not in CONTINUOUS_BUTTON_MAXIMA:
+                    raise ValueError(f"unknown continuous button {button!r}; valid: {', '.join(CONTINUOUS_BUTTON_MAXIMA)}")
+            if not buttons or len(set(buttons)) != len(buttons):
+                raise ValueError(f"continuous_buttons={buttons}; give one or more buttons, each once")
+            if self.num_continuous != len(buttons):
+                raise ValueError(f"num_continuous={self.num_continuous!r} but continuous_buttons names {len(buttons)} "
+                                 f"buttons; set num_continuous={len(buttons)}")
         for name in ("frame_skip", "frame_stack", "frame_height", "frame_width"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r}; it must be a positive integer")
-        for name in ("max_turn_degrees", "max_look_degrees"):
+        for name in CONTINUOUS_BUTTON_MAXIMA.values():
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{name}={value!r}; it must be a positive finite number of degrees")
+                raise ValueError(f"{name}={value!r}; it must be a positive finite number")
         if not hasattr(vzd.ScreenResolution, self.screen_resolution):
             valid = [r for r in dir(vzd.ScreenResolution) if r.startswith("RES_")]
             raise ValueError(f"unknown screen_resolution {self.screen_resolution!r}; valid: {', '.join(valid)}")
@@ -180,7 +218,8 @@ class HybridDoomEnv(gym.Env):
         self.discrete_action_names = config.resolved_discrete_actions()
         self.num_discrete = len(self.discrete_action_names)
         self.num_continuous = config.num_continuous
-        self._continuous_scale = np.array([config.max_turn_degrees, config.max_look_degrees][: self.num_continuous])
+        continuous_buttons = config.resolved_continuous_buttons()
+        self._continuous_scale = np.array([getattr(config, CONTINUOUS_BUTTON_MAXIMA[b]) for b in continuous_buttons])
 
         # Buttons: the union of those the discrete actions press, then the continuous delta buttons.
         discrete_buttons: list[str] = []
@@ -188,7 +227,7 @@ class HybridDoomEnv(gym.Env):
             for button in DISCRETE_ACTION_BUTTONS[name]:
                 if button not in discrete_buttons:
                     discrete_buttons.append(button)
-        self._buttons = discrete_buttons + list(CONTINUOUS_BUTTONS[: self.num_continuous])
+        self._buttons = discrete_buttons + list(continuous_buttons)
         # Row d of this table is the button vector of discrete action d, continuous part zero.
         self._discrete_table = np.zeros((self.num_discrete, len(self._buttons)), dtype=np.float64)
         for d, name in enumerate(self.discrete_action_names):
