@@ -121,7 +121,7 @@ def load_run(path: Path, evaluate: bool, episodes: int) -> Run:
         overrides = json.loads((path / "summary.json").read_text()).get("overrides", [])
     else:
         overrides = []
-    experiment = config["env"]["scenario"]
+    experiment = config["env"].get("id") or config["env"]["scenario"]  # a gymnasium id (Platform) or the scenario
     name = metric_name(experiment)
     with open(path / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -279,7 +279,7 @@ def plot(groups: dict, out: Path) -> list[Path]:
         fig.suptitle(f"{experiment}: mean over seeds")
         axes[1].legend(fontsize=6)
         fig.tight_layout()
-        path = out / f"learning_curves_{experiment}.png"
+        path = out / f"learning_curves_{re.sub(r'[^A-Za-z0-9_.-]+', '_', experiment)}.png"  # gym_platform_Platform-v0
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)
