@@ -332,6 +332,91 @@ def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) 
             "overhead_ratio": float(np.median(np.asarray(bare) / np.asarray(wrapped)))}
 
 
+PLATFORM_ID = "gym_platform:Platform-v0"
+
+
+def platform_agents():
+    """The Platform agents with experiment=platform's values (conf/experiment_agent/platform_<agent>.yaml)."""
+    from dacan_jax.agents import MpdqnConfig, PdqnConfig
+
+    widths = {"gamma": 0.9, "torso_features": 128, "actor_to_critic": 128}
+    start = (-0.8, -0.97222, 0.86047)
+    return (("mpdqn", MpdqnConfig(initial_parameters=start)), ("pdqn", PdqnConfig(initial_parameters=start)),
+            ("dacan", DacanConfig(**widths)), ("hybrid_sac", HybridSacConfig(**widths)))
+
+
+def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
+    """Platform (docs/platform.md), where the state is 9 numbers and the host loop is the cost: the
+    environment alone (random actions, through the adapter), each agent's ``act`` and ``update_step``
+    (batch 128) in ms, and the trainer's agent steps/s end to end (experiment=platform, MP-DQN, an update
+    every step)."""
+    import csv
+    import tempfile
+    from pathlib import Path
+
+    import hydra
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.envs.gymnasium_env import make_gymnasium
+    from dacan_jax.train import CONF_DIR, train
+
+    env = make_gymnasium(PLATFORM_ID, seed=0)
+    spec = env.spec_for_agents()
+    rng = np.random.default_rng(0)
+    actions = [(int(rng.integers(3)), rng.uniform(-1, 1, 3).astype(np.float32)) for _ in range(env_steps)]
+    obs, _ = env.reset()
+    for step, action in enumerate(actions + actions):  # the first pass warms up (numba compiles the collisions)
+        if step == env_steps:
+            start = time.perf_counter()
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env_ms = 1e3 * (time.perf_counter() - start) / env_steps
+    env.close()
+
+    agents = {}
+    batch = Batch(obs=rng.uniform(-1, 1, (128, *spec.obs_shape)).astype(np.float32),
+                  action_discrete=rng.integers(0, 3, 128).astype(np.int32),
+                  action_continuous=rng.uniform(-1, 1, (128, 3)).astype(np.float32),
+                  reward=rng.uniform(0, 0.1, 128).astype(np.float32), terminated=np.zeros(128, np.float32),
+                  next_obs=rng.uniform(-1, 1, (128, *spec.obs_shape)).astype(np.float32))
+    batch = jax.device_put(batch)
+    for name, config in platform_agents():
+        agent = make(name, spec, config)
+        state = agent.init(jax.random.key(0))
+        noise_state, key = agent.init_noise(jax.random.key(1)), jax.random.key(2)
+        action, _ = agent.act(state, np.asarray(obs), noise_state, key, True)
+        int(action.discrete)
+        start = time.perf_counter()
+        for _ in range(iters):
+            action, noise_state = agent.act(state, np.asarray(obs), noise_state, key, True)
+            int(action.discrete)  # the host fetch the loop makes
+        act_ms = 1e3 * (time.perf_counter() - start) / iters
+        state, _ = agent.update_step(state, batch)
+        jax.block_until_ready(state)
+        start = time.perf_counter()
+        for _ in range(iters):
+            state, _ = agent.update_step(state, batch)
+        jax.block_until_ready(state)
+        agents[name] = {"act_ms": act_ms, "update_ms": 1e3 * (time.perf_counter() - start) / iters}
+
+    config_lib.register()
+    overrides = ["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}", "train.total_episodes=null",
+                 "train.learning_starts=200", "train.log_every_updates=50", f"checkpoint.every_steps={trainer_steps}",
+                 "checkpoint.save_buffer=false"]
+    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = hydra.compose("config", overrides=overrides)
+    with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
+        train(cfg, Path(run_dir))
+        with open(Path(run_dir) / "metrics.csv") as f:
+            rates = [float(r["steps_per_s"]) for r in csv.DictReader(f) if r["kind"] == "train"]
+    trainer = float(np.median(rates[1:] if len(rates) > 2 else rates))
+    mpdqn = agents["mpdqn"]
+    return {"env_step_ms": env_ms, "env_steps_per_s": 1e3 / env_ms, "agents": agents,
+            "trainer_mpdqn_steps_per_s": trainer,
+            "sum_of_parts_mpdqn_steps_per_s": 1e3 / (env_ms + mpdqn["act_ms"] + mpdqn["update_ms"])}
+
+
 def bench_replay_memory(capacity: int = 100_000) -> dict:
     """Replay bytes per transition, and the process RSS before and after filling a buffer of ``capacity``."""
     import psutil
@@ -403,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
                            bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["act_during_update"] = bench_act_during_update(3 if args.smoke else 10)
     results["replay"] = bench_replay_memory()
+    results["platform"] = bench_platform(env_steps, 10 * iters, max(trainer_steps, 300))
 
     skinny = ceilings["matmul_32x1568x1568_gflops"]
     print(f"device: {results['device']}; dense f32 matmul peak {peak:.0f} GFLOP/s (2048^2); at the update's dense "
@@ -441,6 +527,11 @@ def main(argv: list[str] | None = None) -> int:
     r = results["replay"]
     print(f"replay: {r['bytes_per_transition']:.0f} bytes per transition, {r['buffer_gib']:.3f} GiB at "
           f"{r['capacity']:,}; process RSS {r['rss_before_gib']:.2f} -> {r['rss_after_gib']:.2f} GiB filling it")
+    p = results["platform"]
+    print(f"platform: env {p['env_step_ms']:.3f} ms a step ({p['env_steps_per_s']:.0f} steps/s); " + ", ".join(
+        f"{name} act {a['act_ms']:.2f} ms, update_step (batch 128) {a['update_ms']:.2f} ms" for name, a in p["agents"].items()))
+    print(f"platform trainer (mpdqn, an update every step): {p['trainer_mpdqn_steps_per_s']:.0f} steps/s; sum of "
+          f"its parts (env + act + update) {p['sum_of_parts_mpdqn_steps_per_s']:.0f} steps/s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

@@ -40,6 +40,7 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
     assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
     assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     assert data["matmul_update_shape"]["gflops"] > 0
+    assert set(data["platform"]["agents"]) == {"mpdqn", "pdqn", "dacan", "hybrid_sac"} and "platform trainer (mpdqn" in result.stdout
     numbers = dict(positive_numbers(data))
     assert len(numbers) > 40 and all(v > 0 for v in numbers.values()), {k: v for k, v in numbers.items() if v <= 0}
     assert "of peak" in result.stdout and "XLA_CPU_OPTIONS / XLA defaults" in result.stdout and "trainer steps/s by env.num_envs" in result.stdout
