@@ -227,9 +227,9 @@ def bench_parts(steps: int, train_freq: int = 4, scenario: str = "defend_the_cen
             "sum_of_parts_steps_per_s": 1e3 / (act_ms + update_ms / train_freq)}
 
 
-def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_freq: int = 4) -> float:
-    """Agent steps per second of the real trainer (``dacan_jax.train``, DACAN on defend_the_center,
-    learning on), the median over its logging intervals after the first."""
+def trainer_steps_per_s(overrides: list[str]) -> float:
+    """Agent steps per second of the real trainer (``dacan_jax.train``) under these overrides, learning on:
+    the median over its logging intervals after the first."""
     import csv
     import tempfile
     from pathlib import Path
@@ -240,9 +240,6 @@ def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_fr
     from dacan_jax.train import CONF_DIR, train
 
     config_lib.register()
-    overrides = [f"train.total_steps={steps}", "train.learning_starts=200", f"train.train_freq={train_freq}",
-                 "train.log_every_updates=25", "buffer.capacity=20000", f"checkpoint.every_steps={steps}",
-                 "checkpoint.save_buffer=false", f"env.num_envs={num_envs}", f"train.overlap={overlap}"]
     with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = hydra.compose("config", overrides=overrides)
     with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
@@ -250,6 +247,13 @@ def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_fr
         with open(Path(run_dir) / "metrics.csv") as f:
             rates = [float(r["steps_per_s"]) for r in csv.DictReader(f) if r["kind"] == "train"]
     return float(np.median(rates[1:] if len(rates) > 2 else rates))
+
+
+def bench_trainer(steps: int, num_envs: int = 1, overlap: bool = False, train_freq: int = 4) -> float:
+    """Agent steps per second of the real trainer, DACAN on defend_the_center (:func:`trainer_steps_per_s`)."""
+    return trainer_steps_per_s([f"train.total_steps={steps}", "train.learning_starts=200", f"train.train_freq={train_freq}",
+                                "train.log_every_updates=25", "buffer.capacity=20000", f"checkpoint.every_steps={steps}",
+                                "checkpoint.save_buffer=false", f"env.num_envs={num_envs}", f"train.overlap={overlap}"])
 
 
 def bench_act_during_update(rounds: int) -> dict:
@@ -350,15 +354,7 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
     environment alone (random actions, through the adapter), each agent's ``act`` and ``update_step``
     (batch 128) in ms, and the trainer's agent steps/s end to end (experiment=platform, MP-DQN, an update
     every step)."""
-    import csv
-    import tempfile
-    from pathlib import Path
-
-    import hydra
-
-    from dacan_jax import config as config_lib
     from dacan_jax.envs.gymnasium_env import make_gymnasium
-    from dacan_jax.train import CONF_DIR, train
 
     env = make_gymnasium(PLATFORM_ID, seed=0)
     spec = env.spec_for_agents()
@@ -400,17 +396,9 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
         jax.block_until_ready(state)
         agents[name] = {"act_ms": act_ms, "update_ms": 1e3 * (time.perf_counter() - start) / iters}
 
-    config_lib.register()
-    overrides = ["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}", "train.total_episodes=null",
-                 "train.learning_starts=200", "train.log_every_updates=50", f"checkpoint.every_steps={trainer_steps}",
-                 "checkpoint.save_buffer=false"]
-    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = hydra.compose("config", overrides=overrides)
-    with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
-        train(cfg, Path(run_dir))
-        with open(Path(run_dir) / "metrics.csv") as f:
-            rates = [float(r["steps_per_s"]) for r in csv.DictReader(f) if r["kind"] == "train"]
-    trainer = float(np.median(rates[1:] if len(rates) > 2 else rates))
+    trainer = trainer_steps_per_s(["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}",
+                                   "train.total_episodes=null", "train.learning_starts=200", "train.log_every_updates=50",
+                                   f"checkpoint.every_steps={trainer_steps}", "checkpoint.save_buffer=false"])
     mpdqn = agents["mpdqn"]
     return {"env_step_ms": env_ms, "env_steps_per_s": 1e3 / env_ms, "agents": agents,
             "trainer_mpdqn_steps_per_s": trainer,

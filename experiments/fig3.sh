@@ -13,17 +13,10 @@ RESULTS=${RESULTS:-experiments/results/fig3_deadly_corridor}
 BUDGET=(train.total_episodes=2500 train.total_steps=250000)
 mkdir -p "$RUNS" "$RESULTS"
 
-run() {  # run NAME OVERRIDES...
-  local name=$1; shift
-  local dir=$RUNS/$name
-  if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
-  if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
-    python -m dacan_jax.train "resume=$dir" || return
-  else
-    python -m dacan_jax.train experiment=deadly_corridor "$@" "${BUDGET[@]}" "hydra.run.dir=$dir" || return
-  fi
-  python -m dacan_jax.evaluate "run=$dir" episodes=20 && python experiments/summarise.py "$dir" "$name" "$RESULTS"
-}
+EXPERIMENT=deadly_corridor
+EVAL_EPISODES=20
+# shellcheck source=experiments/lane.sh
+. experiments/lane.sh
 
 case "${1:-}" in
   A)

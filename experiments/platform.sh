@@ -11,17 +11,11 @@ RUNS=${RUNS:-runs/platform}
 RESULTS=${RESULTS:-experiments/results/platform}
 mkdir -p "$RUNS" "$RESULTS"
 
-run() {  # run NAME OVERRIDES...
-  local name=$1; shift
-  local dir=$RUNS/$name
-  if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
-  if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
-    python -m dacan_jax.train "resume=$dir" || return
-  else
-    python -m dacan_jax.train experiment=platform "$@" "hydra.run.dir=$dir" || return
-  fi
-  python -m dacan_jax.evaluate "run=$dir" episodes=1000 && python experiments/summarise.py "$dir" "$name" "$RESULTS"
-}
+EXPERIMENT=platform
+EVAL_EPISODES=1000
+BUDGET=()  # the experiment's own: 20,000 episodes
+# shellcheck source=experiments/lane.sh
+. experiments/lane.sh
 
 # Lane A takes the even seeds, lane B the odd ones; each goes through the agents seed by seed, so that a lane
 # stopped part-way leaves every agent with the same seeds.

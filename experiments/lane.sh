@@ -1,0 +1,15 @@
+# Sourced by the grid scripts (fig3.sh, platform.sh): `run NAME OVERRIDES...` trains one run into $RUNS/NAME with
+# `python -m dacan_jax.train $EXPERIMENT OVERRIDES... $BUDGET...`, evaluates it greedily for $EVAL_EPISODES episodes
+# and summarises it into $RESULTS/NAME/ (experiments/summarise.py). A run whose results folder holds a summary.json
+# is skipped, and one with a checkpoint in $RUNS resumes from it, so rerunning a lane goes on where it stopped.
+run() {
+  local name=$1; shift
+  local dir=$RUNS/$name
+  if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
+  if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
+    python -m dacan_jax.train "resume=$dir" || return
+  else
+    python -m dacan_jax.train "experiment=$EXPERIMENT" "$@" "${BUDGET[@]}" "hydra.run.dir=$dir" || return
+  fi
+  python -m dacan_jax.evaluate "run=$dir" "episodes=$EVAL_EPISODES" && python experiments/summarise.py "$dir" "$name" "$RESULTS"
+}
