@@ -188,8 +188,8 @@ def make_pdqn(env_spec: EnvSpec, config: PdqnConfig = PdqnConfig()) -> Agent:
         raise ValueError(f"initial_parameters has {len(config.initial_parameters)} values for {n} continuous parameters")
     q_network = Critic(k, n, config.torso_features, config.actor_to_critic)
     parameter_network = ParameterNetwork(n, config.parameter_features, tuple(config.initial_parameters))
-    masks = block_masks(env_spec.parameter_blocks if config.multipass else None, k, n)
     multipass = config.multipass and env_spec.parameter_blocks is not None
+    masks = block_masks(env_spec.parameter_blocks, k, n) if multipass else None
     q_opt = make_optimizer(config.learning_rate, config.max_grad_norm)
     x_opt = make_optimizer(config.parameter_learning_rate, config.max_grad_norm)
     noise = make_noise(config.noise)
