@@ -234,14 +234,10 @@ def trainer_steps_per_s(overrides: list[str]) -> float:
     import tempfile
     from pathlib import Path
 
-    import hydra
+    from dacan_jax.config import compose
+    from dacan_jax.train import train
 
-    from dacan_jax import config as config_lib
-    from dacan_jax.train import CONF_DIR, train
-
-    config_lib.register()
-    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = hydra.compose("config", overrides=overrides)
+    cfg = compose(overrides)
     with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
         train(cfg, Path(run_dir))
         with open(Path(run_dir) / "metrics.csv") as f:
@@ -340,13 +336,12 @@ PLATFORM_ID = "gym_platform:Platform-v0"
 
 
 def platform_agents():
-    """The Platform agents with experiment=platform's values (conf/experiment_agent/platform_<agent>.yaml)."""
-    from dacan_jax.agents import MpdqnConfig, PdqnConfig
+    """The Platform agents' configs as ``experiment=platform agent=<name>`` composes them (with
+    conf/experiment_agent/platform_<name>.yaml)."""
+    from dacan_jax.config import compose, to_agent_config
 
-    widths = {"gamma": 0.9, "torso_features": 128, "actor_to_critic": 128}
-    start = (-0.8, -0.97222, 0.86047)
-    return (("mpdqn", MpdqnConfig(initial_parameters=start)), ("pdqn", PdqnConfig(initial_parameters=start)),
-            ("dacan", DacanConfig(**widths)), ("hybrid_sac", HybridSacConfig(**widths)))
+    return tuple((name, to_agent_config(compose(["experiment=platform", f"agent={name}"]).agent))
+                 for name in ("mpdqn", "pdqn", "dacan", "hybrid_sac"))
 
 
 def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:

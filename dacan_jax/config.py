@@ -12,6 +12,7 @@ import importlib.util
 import math
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
@@ -132,6 +133,19 @@ def register() -> None:
         store.store(group="agent", name=f"{name}_schema", node=schema)
 
 
+CONF_DIR = Path(__file__).parent / "conf"
+
+
+def compose(overrides: typing.Sequence[str] = ()):
+    """The trainer's composed config for these command-line overrides, as ``python -m dacan_jax.train`` builds
+    it (for notebooks, the benchmark and tests): ``compose(["experiment=platform", "agent=mpdqn"]).agent``."""
+    import hydra
+
+    register()
+    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra.compose("config", overrides=list(overrides))
+
+
 # DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
 BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
 
@@ -199,16 +213,17 @@ def validate(cfg: Config) -> None:
         raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
-    env_config = to_env_config(cfg.env, cfg.seed)
-    env_config.validate()
     to_agent_config(cfg.agent).validate()
-    if cfg.env.id is None and env_config.moves_continuously and cfg.agent.name in BUTTON_MAPPED_AGENTS:
-        raise ValueError(f"agent={cfg.agent.name} maps its actions onto turns and buttons and cannot walk or strafe "
-                         f"continuously (env.continuous_buttons={list(env_config.continuous_buttons)}); valid: dacan, "
-                         f"hybrid_sac, nnc")
     from dacan_jax.envs.factory import GYMNASIUM_AGENTS, is_gymnasium
 
-    if is_gymnasium(cfg.env):
+    if not is_gymnasium(cfg.env):  # the ViZDoom engine's options; a gymnasium run does not read them
+        env_config = to_env_config(cfg.env, cfg.seed)
+        env_config.validate()
+        if env_config.moves_continuously and cfg.agent.name in BUTTON_MAPPED_AGENTS:
+            raise ValueError(f"agent={cfg.agent.name} maps its actions onto turns and buttons and cannot walk or strafe "
+                             f"continuously (env.continuous_buttons={list(env_config.continuous_buttons)}); valid: "
+                             f"dacan, hybrid_sac, nnc")
+    else:
         from dacan_jax.envs.gymnasium_env import check_registered
 
         check_registered(cfg.env.id)

@@ -9,9 +9,7 @@ from dacan_jax.train import CONF_DIR, group_choices
 
 
 def compose(*overrides):
-    config_lib.register()
-    with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return hydra.compose("config", overrides=list(overrides))
+    return config_lib.compose(overrides)
 
 
 def test_every_registered_agent_has_a_default_and_a_paper_yaml():

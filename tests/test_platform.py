@@ -14,6 +14,7 @@ import pytest
 from dacan_jax.agents import MpdqnConfig, PdqnConfig, make
 from dacan_jax.agents.pdqn import block_masks, inverting_gradients
 from dacan_jax.checkpointing import checkpoint_steps
+from dacan_jax.config import compose
 from dacan_jax.envs.gymnasium_env import HybridActionAdapter, UnsupportedSpace, make_gymnasium
 from dacan_jax.loop import collect_and_learn, evaluate_greedy
 from dacan_jax.networks import BaseNetwork, HybridNetworks
@@ -21,7 +22,8 @@ from dacan_jax.replay import VectorReplayBuffer
 from dacan_jax.types import EnvSpec
 
 PLATFORM = "gym_platform:Platform-v0"
-PLATFORM_START = (-0.8, -0.97222, 0.86047)  # experiment_agent/platform_mpdqn.yaml
+# MP-DQN's starting parameters on Platform, as experiment=platform composes them (experiment_agent/platform_mpdqn.yaml)
+PLATFORM_START = tuple(compose(["experiment=platform", "agent=mpdqn"]).agent.initial_parameters)
 
 
 def run_cli(module, *args, timeout=300):
@@ -210,3 +212,13 @@ def test_bad_gymnasium_input_is_one_line_exit_2(tmp_path, args, message):
     result = run_cli("train", *args, f"hydra.run.dir={tmp_path / 'run'}", timeout=120)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr[-1500:]
+
+
+def test_a_gymnasium_run_is_not_checked_against_vizdooms_options():
+    """ViZDoom's scenario, buttons and frame options do not apply to a gymnasium environment, and validating
+    them would need the engine's scenario list; the gymnasium checks still run."""
+    from dacan_jax.config import validate
+
+    validate(compose(["experiment=platform", "agent=mpdqn", "env.scenario=no_such_wad", "env.num_continuous=7"]))
+    with pytest.raises(ValueError, match="env.num_envs=2; a gymnasium environment runs one at a time"):
+        validate(compose(["experiment=platform", "agent=mpdqn", "env.num_envs=2"]))
