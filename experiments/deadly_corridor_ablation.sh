@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Deadly Corridor, DACAN's default against one change at a time (issue: Deadly Corridor past the paper), 2 seeds,
+# 100,000 agent steps a run, 20 greedy episodes at the end, in two lanes that share the machine:
+# `bash experiments/deadly_corridor_ablation.sh A` (seed 0) and `... B` (seed 1), each in the background.
+#
+# As experiments/fig3.sh: each run trains into $RUNS/<name>, is evaluated and summarised into $RESULTS/<name>/; a run
+# with a summary.json is skipped, one with a checkpoint resumes. Run from a checkout of a fixed commit.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+RUNS=${RUNS:-runs/deadly_corridor_ablation}
+RESULTS=${RESULTS:-experiments/results/deadly_corridor_ablation}
+mkdir -p "$RUNS" "$RESULTS"
+
+EXPERIMENT=deadly_corridor
+EVAL_EPISODES=20
+BUDGET=(train.total_steps=100000)
+# shellcheck source=experiments/lane.sh
+. experiments/lane.sh
+
+case "${1:-}" in
+  A) seed=0 ;;
+  B) seed=1 ;;
+  *) echo "usage: bash experiments/deadly_corridor_ablation.sh A|B" >&2; exit 2 ;;
+esac
+# Each arm is today's default (agent=dacan, experiment=deadly_corridor) with one change; a lane goes through the
+# arms in this order, so that two lanes stopped part-way leave every finished arm with both seeds.
+run "default_seed$seed" agent=dacan "seed=$seed"
+EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan "seed=$seed"  # n = 3: turn, walk, strafe
+run "shift_augmentation_seed$seed" agent=dacan agent.augmentation=shift "seed=$seed"
+run "rgb_seed$seed" agent=dacan env.rgb=true "seed=$seed"
+run "n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
+run "entropy_0.03_seed$seed" agent=dacan agent.entropy_coef=0.03 "seed=$seed"
+run "frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
