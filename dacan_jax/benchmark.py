@@ -332,7 +332,8 @@ def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) 
             "overhead_ratio": float(np.median(np.asarray(bare) / np.asarray(wrapped)))}
 
 
-PLATFORM_ID = "gym_platform:Platform-v0"
+PLATFORM_ID = "dacan_jax/Platform-v0"  # experiment=platform's (dacan_jax.envs.platform)
+REFERENCE_PLATFORM_ID = "gym_platform:Platform-v0"  # the hybrid-platform package's, which it reproduces
 
 
 def platform_agents():
@@ -344,26 +345,43 @@ def platform_agents():
                  for name in ("mpdqn", "pdqn", "dacan", "hybrid_sac"))
 
 
+def platform_env_ms(env_id: str, actions: list, rounds: int = 3) -> float:
+    """ms per agent step of ``env_id`` through the adapter under these actions (resets included), the
+    median of ``rounds`` passes after one that warms up (numba compiles the reference's collisions)."""
+    from dacan_jax.envs.gymnasium_env import make_gymnasium
+
+    env = make_gymnasium(env_id, seed=0)
+    times = []
+    for _ in range(rounds + 1):
+        env.reset()
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        times.append(1e3 * (time.perf_counter() - start) / len(actions))
+    env.close()
+    return float(np.median(times[1:]))
+
+
 def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
     """Platform (docs/platform.md), where the state is 9 numbers and the host loop is the cost: the
-    environment alone (random actions, through the adapter), each agent's ``act`` and ``update_step``
-    (batch 128) in ms, and the trainer's agent steps/s end to end (experiment=platform, MP-DQN, an update
-    every step)."""
+    environment alone (random actions, through the adapter), the project's and the reference's in turn in this
+    process, and their ratio; each agent's ``act`` and ``update_step`` (batch 128) in ms; and the trainer's agent
+    steps/s end to end (experiment=platform, MP-DQN, an update every step)."""
     from dacan_jax.envs.gymnasium_env import make_gymnasium
 
     env = make_gymnasium(PLATFORM_ID, seed=0)
     spec = env.spec_for_agents()
+    obs, _ = env.reset()
+    env.close()
     rng = np.random.default_rng(0)
     actions = [(int(rng.integers(3)), rng.uniform(-1, 1, 3).astype(np.float32)) for _ in range(env_steps)]
-    obs, _ = env.reset()
-    for step, action in enumerate(actions + actions):  # the first pass warms up (numba compiles the collisions)
-        if step == env_steps:
-            start = time.perf_counter()
-        obs, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            obs, _ = env.reset()
-    env_ms = 1e3 * (time.perf_counter() - start) / env_steps
-    env.close()
+    env_ms = platform_env_ms(PLATFORM_ID, actions)
+    try:
+        reference_ms = platform_env_ms(REFERENCE_PLATFORM_ID, actions)
+    except ValueError:  # hybrid-platform not installed: pip install -e ".[platform]"
+        reference_ms = float("nan")
 
     agents = {}
     batch = Batch(obs=rng.uniform(-1, 1, (128, *spec.obs_shape)).astype(np.float32),
@@ -391,12 +409,16 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
         jax.block_until_ready(state)
         agents[name] = {"act_ms": act_ms, "update_ms": 1e3 * (time.perf_counter() - start) / iters}
 
-    trainer = trainer_steps_per_s(["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}",
-                                   "train.total_episodes=null", "train.learning_starts=200", "train.log_every_updates=50",
-                                   f"checkpoint.every_steps={trainer_steps}", "checkpoint.save_buffer=false"])
+    overrides = ["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}", "train.total_episodes=null",
+                 "train.learning_starts=200", "train.log_every_updates=50", f"checkpoint.every_steps={trainer_steps}",
+                 "checkpoint.save_buffer=false"]
+    trainer = trainer_steps_per_s(overrides)
+    reference_trainer = (trainer_steps_per_s(overrides + [f"env.id={REFERENCE_PLATFORM_ID}"])
+                         if np.isfinite(reference_ms) else float("nan"))
     mpdqn = agents["mpdqn"]
-    return {"env_step_ms": env_ms, "env_steps_per_s": 1e3 / env_ms, "agents": agents,
-            "trainer_mpdqn_steps_per_s": trainer,
+    return {"env_step_ms": env_ms, "env_steps_per_s": 1e3 / env_ms, "reference_env_step_ms": reference_ms,
+            "reference_over_project_env_ms": reference_ms / env_ms, "agents": agents,
+            "trainer_mpdqn_steps_per_s": trainer, "trainer_mpdqn_reference_env_steps_per_s": reference_trainer,
             "sum_of_parts_mpdqn_steps_per_s": 1e3 / (env_ms + mpdqn["act_ms"] + mpdqn["update_ms"])}
 
 
@@ -511,10 +533,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"replay: {r['bytes_per_transition']:.0f} bytes per transition, {r['buffer_gib']:.3f} GiB at "
           f"{r['capacity']:,}; process RSS {r['rss_before_gib']:.2f} -> {r['rss_after_gib']:.2f} GiB filling it")
     p = results["platform"]
-    print(f"platform: env {p['env_step_ms']:.3f} ms a step ({p['env_steps_per_s']:.0f} steps/s); " + ", ".join(
+    print(f"platform env: {p['env_step_ms']:.3f} ms a step ({p['env_steps_per_s']:.0f} steps/s), the reference "
+          f"(hybrid-platform) {p['reference_env_step_ms']:.3f} ms: {p['reference_over_project_env_ms']:.1f}x")
+    print("platform agents: " + ", ".join(
         f"{name} act {a['act_ms']:.2f} ms, update_step (batch 128) {a['update_ms']:.2f} ms" for name, a in p["agents"].items()))
-    print(f"platform trainer (mpdqn, an update every step): {p['trainer_mpdqn_steps_per_s']:.0f} steps/s; sum of "
-          f"its parts (env + act + update) {p['sum_of_parts_mpdqn_steps_per_s']:.0f} steps/s")
+    print(f"platform trainer (mpdqn, an update every step): {p['trainer_mpdqn_steps_per_s']:.0f} steps/s "
+          f"({p['trainer_mpdqn_reference_env_steps_per_s']:.0f} on the reference env); sum of its parts (env + act + "
+          f"update) {p['sum_of_parts_mpdqn_steps_per_s']:.0f} steps/s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

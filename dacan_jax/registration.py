@@ -1,6 +1,6 @@
 """gymnasium ids for the paper's two scenarios: ``gymnasium.make("dacan_jax/DefendTheCenter-v0")`` and
 ``"dacan_jax/DeadlyCorridor-v0"`` after ``import dacan_jax`` (and the probe environment,
-``"dacan_jax/HybridProbe-v0"``); keyword arguments are
+``"dacan_jax/HybridProbe-v0"``, and Platform, ``"dacan_jax/Platform-v0"``); keyword arguments are
 :class:`~dacan_jax.envs.DoomEnvConfig` fields (``frame_skip=4``, ``render_hud=True``, ``seed=3``).
 
 The ids are registered with an entry point given by name, so registering them loads no engine.
@@ -35,7 +35,13 @@ def make_doom_env(scenario: str, render_mode: str | None = None, **config):
 PROBE_ID = "dacan_jax/HybridProbe-v0"
 
 
+# Platform (dacan_jax.envs.platform): the hybrid-platform package's Platform-v0, transition for transition, faster.
+PLATFORM_ID = "dacan_jax/Platform-v0"
+
+
 def register() -> None:
+    if PLATFORM_ID not in gym.registry:
+        gym.register(id=PLATFORM_ID, entry_point="dacan_jax.envs.platform:PlatformEnv", max_episode_steps=200)
     if PROBE_ID not in gym.registry:
         gym.register(id=PROBE_ID, entry_point="dacan_jax.envs.probe:HybridProbeEnv", kwargs={"size": 6, "delay": 1},
                      disable_env_checker=True)

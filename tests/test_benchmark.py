@@ -41,6 +41,8 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
     assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     assert data["matmul_update_shape"]["gflops"] > 0
     assert set(data["platform"]["agents"]) == {"mpdqn", "pdqn", "dacan", "hybrid_sac"} and "platform trainer (mpdqn" in result.stdout
+    assert data["platform"]["reference_env_step_ms"] > 0 and data["platform"]["trainer_mpdqn_reference_env_steps_per_s"] > 0
+    assert "the reference (hybrid-platform)" in result.stdout
     numbers = dict(positive_numbers(data))
     assert len(numbers) > 40 and all(v > 0 for v in numbers.values()), {k: v for k, v in numbers.items() if v <= 0}
     assert "of peak" in result.stdout and "XLA_CPU_OPTIONS / XLA defaults" in result.stdout and "trainer steps/s by env.num_envs" in result.stdout

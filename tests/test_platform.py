@@ -21,7 +21,8 @@ from dacan_jax.networks import BaseNetwork, HybridNetworks
 from dacan_jax.replay import VectorReplayBuffer
 from dacan_jax.types import EnvSpec
 
-PLATFORM = "gym_platform:Platform-v0"
+PLATFORM = "dacan_jax/Platform-v0"  # experiment=platform's: dacan_jax.envs.platform
+REFERENCE_PLATFORM = "gym_platform:Platform-v0"  # the hybrid-platform package's, which it reproduces
 # MP-DQN's starting parameters on Platform, as experiment=platform composes them (experiment_agent/platform_mpdqn.yaml)
 PLATFORM_START = tuple(compose(["experiment=platform", "agent=mpdqn"]).agent.initial_parameters)
 
@@ -84,6 +85,41 @@ def test_platform_through_the_adapter():
         obs, reward, terminated, truncated, _ = env.step((0, np.array(PLATFORM_START, np.float32)))
         total, done = total + reward, terminated or truncated
     assert 0.0 <= total <= 1.0
+
+
+def platform_trajectory(env_id, seed, steps):
+    """Every observation, reward and end of ``env_id`` under ``steps`` random actions (5% of them with
+    parameters outside the bounds, which both clip), resetting at each end and reseeding half-way."""
+    env = gym.make(env_id, disable_env_checker=True)
+    rng = np.random.default_rng(seed)
+    highs = (30.0, 720.0, 430.0)
+    (state, substeps), _ = env.reset(seed=seed)
+    seen = [(state, substeps)]
+    for step in range(steps):
+        wide = rng.random() < 0.05
+        parameters = tuple(np.array([rng.uniform(-50, h + 100) if wide else rng.uniform(0, h)], np.float32) for h in highs)
+        (state, substeps), reward, terminated, truncated, _ = env.step((int(rng.integers(3)), parameters))
+        seen.append((state, substeps, reward, terminated, truncated))
+        if terminated or truncated:
+            (state, substeps), _ = env.reset(seed=seed + 1 if step == steps // 2 else None)
+            seen.append((state, substeps))
+    env.close()
+    return seen
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_the_projects_platform_is_the_reference_transition_for_transition(seed):
+    """dacan_jax/Platform-v0 against hybrid-platform's Platform-v0: the same spaces and time limit, and, for a
+    seed and a sequence of actions, bitwise the same features, sub-step counts, rewards and ends."""
+    ours, reference = gym.make(PLATFORM), gym.make(REFERENCE_PLATFORM)
+    assert str(ours.action_space) == str(reference.action_space)
+    assert str(ours.observation_space) == str(reference.observation_space)
+    assert gym.spec(PLATFORM).max_episode_steps == gym.spec("Platform-v0").max_episode_steps == 200
+    a, b = platform_trajectory(PLATFORM, seed, 1500), platform_trajectory(REFERENCE_PLATFORM, seed, 1500)
+    assert len(a) == len(b) and sum(len(t) == 2 for t in a) > 300  # hundreds of episodes
+    for i, (x, y) in enumerate(zip(a, b)):
+        assert len(x) == len(y) and x[0].dtype == y[0].dtype == np.float32, i
+        assert np.array_equal(x[0], y[0]) and x[1:] == y[1:], (i, x, y)
 
 
 @pytest.mark.parametrize("space, message", [
@@ -187,7 +223,7 @@ def test_dacan_trains_on_platform_through_the_cli(tmp_path):
     result = run_cli("train", "experiment=platform", "agent=dacan", "train.total_episodes=40", "train.learning_starts=50",
                      "train.batch_size=32", f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "training dacan on gym_platform:Platform-v0" in result.stdout and "40 episodes" in result.stdout
+    assert "training dacan on dacan_jax/Platform-v0" in result.stdout and "40 episodes" in result.stdout
 
 
 def test_a_tuple_discrete_box_environment_that_is_not_platform_trains_through_the_gymnasium_experiment(tmp_path):

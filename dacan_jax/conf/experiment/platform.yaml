@@ -5,7 +5,9 @@
 # 20,000 training episodes, an update every step from the 500th, batch 128, a replay memory of 10,000.
 # Each agent's widths and discount for it are in experiment_agent/platform_<agent>.yaml.
 env:
-  id: gym_platform:Platform-v0
+  # dacan_jax.envs.platform: the hybrid-platform package's Platform-v0 transition for transition (bitwise, for a
+  # seed and the actions), 4-5x faster; env.id=gym_platform:Platform-v0 runs on the package's own.
+  id: dacan_jax/Platform-v0
 train:
   total_episodes: 20000
   total_steps: 1000000  # a cap; 20,000 episodes take far fewer steps
