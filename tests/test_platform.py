@@ -258,3 +258,18 @@ def test_a_gymnasium_run_is_not_checked_against_vizdooms_options():
     validate(compose(["experiment=platform", "agent=mpdqn", "env.scenario=no_such_wad", "env.num_continuous=7"]))
     with pytest.raises(ValueError, match="env.num_envs=2; a gymnasium environment runs one at a time"):
         validate(compose(["experiment=platform", "agent=mpdqn", "env.num_envs=2"]))
+
+
+def test_the_projects_platform_renders_the_course_for_videos():
+    env = gym.make(PLATFORM, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (300, 1035, 3) and frame.dtype == np.uint8
+    player = np.all(frame == (40, 80, 220), axis=-1)
+    columns = np.flatnonzero(player.any(axis=0))
+    assert columns.min() == 0 and columns.max() == 19  # the player, 20 units wide, at the course's left end
+    assert gym.make(PLATFORM).unwrapped.render() is None
+    from dacan_jax.envs.platform import PlatformEnv
+
+    with pytest.raises(ValueError, match="render_mode='ansi'"):
+        PlatformEnv(render_mode="ansi")

@@ -50,6 +50,7 @@ PLATFORMS = ((0.0, 0.0, float(WIDTH1)),
              (GAP1 + float(WIDTH1), 0.0, float(WIDTH2)),
              (GAP1 + float(WIDTH1) + GAP2 + float(WIDTH2), 0.0, float(WIDTH3)))
 RIGHT_BOUND = PLATFORMS[2][0] + PLATFORMS[2][2]  # the course's right end
+RENDER_HEIGHT = 300
 LOWER_BOUND = min(p[1] for p in PLATFORMS)
 
 
@@ -83,9 +84,12 @@ class PlatformEnv(gym.Env):
     """The Platform domain with the reference's spaces: actions ``(k, (run, hop, leap))`` with each parameter
     a one-element array; observations ``(features, sub-steps)``."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self):
+    def __init__(self, render_mode: str | None = None):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}; Platform renders rgb_array frames or none")
+        self.render_mode = render_mode
         self.action_space = gym.spaces.Tuple((
             gym.spaces.Discrete(3),
             gym.spaces.Tuple(tuple(gym.spaces.Box(np.zeros(1, np.float32), np.full(1, high, np.float32))
@@ -209,3 +213,23 @@ class PlatformEnv(gym.Env):
             platform = (WIDTH3, 0.0, 0.0, WIDTH1 + GAP1 + WIDTH2 + GAP2, 0.0)
         state = np.array((self.x, self.vx, enemy.x, enemy.dx, *platform), dtype=np.float64)
         return ((state + SHIFT) / SCALE).astype(np.float32)
+
+    def render(self):
+        """The course seen from the side, as an (H, W, 3) uint8 frame of one pixel per unit: the platforms
+        grey, the enemies red, the player blue (``render_mode="rgb_array"``; drawn here, not the reference's
+        sprites)."""
+        if self.render_mode != "rgb_array":
+            return None
+        height, ground = RENDER_HEIGHT, RENDER_HEIGHT - 60  # the row of height 0
+        frame = np.full((height, int(TOTAL_WIDTH), 3), (235, 240, 250), np.uint8)
+
+        def box(x, y, w, h, colour):
+            top, bottom = int(round(ground - (y + h))), int(round(ground - y))
+            frame[max(top, 0):max(min(bottom, height), 0), max(int(round(x)), 0):max(int(round(x + w)), 0)] = colour
+
+        for left, bottom, width in PLATFORMS:
+            box(left, bottom, width, PLATFORM_HEIGHT, (110, 110, 120))
+        for enemy in self.enemies:
+            box(enemy.x, enemy.y, SIZE_X, SIZE_Y, (200, 40, 40))
+        box(self.x, self.y, SIZE_X, SIZE_Y, (40, 80, 220))
+        return frame
