@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from dacan_jax import registration
 from dacan_jax.agents import (
     DacanConfig,
     DdpgConfig,
@@ -332,7 +333,7 @@ def bench_env(steps: int, scenario: str = "defend_the_center", rounds: int = 5) 
             "overhead_ratio": float(np.median(np.asarray(bare) / np.asarray(wrapped)))}
 
 
-PLATFORM_ID = "dacan_jax/Platform-v0"  # experiment=platform's (dacan_jax.envs.platform)
+PLATFORM_ID = registration.PLATFORM_ID  # experiment=platform's (dacan_jax.envs.platform)
 REFERENCE_PLATFORM_ID = "gym_platform:Platform-v0"  # the hybrid-platform package's, which it reproduces
 
 

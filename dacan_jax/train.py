@@ -124,12 +124,12 @@ def check_multirun(argv: list[str]) -> int:
 def check_composition(argv: list[str]):
     """Compose the config once up front so that a wrong type, an unknown key or an unparsable
     override is one line naming it, not Hydra's multi-line report. Returns the composed config."""
-    import hydra
     from omegaconf import OmegaConf
 
+    from dacan_jax.config import compose
+
     try:
-        with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return hydra.compose("config", overrides=argv)
+        return compose(argv)
     except Exception as error:
         cause = error
         while cause.__cause__ is not None and getattr(cause, "full_key", None) is None:
@@ -140,8 +140,7 @@ def check_composition(argv: list[str]):
             parent, _, name = key.rpartition(".")
             where = f"in {parent}" if parent else "at the top level"
             try:  # the valid keys: compose again without the bad override and look there
-                with hydra.initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-                    composed = hydra.compose("config", overrides=[a for a in argv if not a.lstrip("+~").startswith(key + "=")])
+                composed = compose([a for a in argv if not a.lstrip("+~").startswith(key + "=")])
                 node = OmegaConf.select(composed, parent) if parent else composed
                 valid = f"; valid keys {where}: {', '.join(node.keys())}"
             except Exception:
