@@ -7,20 +7,17 @@
 # with a summary.json is skipped, one with a checkpoint resumes. Run from a checkout of a fixed commit.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-RUNS=${RUNS:-runs/deadly_corridor_ablation}
-RESULTS=${RESULTS:-experiments/results/deadly_corridor_ablation}
-mkdir -p "$RUNS" "$RESULTS"
 
 EXPERIMENT=deadly_corridor
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=100000)
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
+grid deadly_corridor_ablation "${1:-}"
 
-case "${1:-}" in
+case "$1" in
   A) seed=0 ;;
   B) seed=1 ;;
-  *) echo "usage: bash experiments/deadly_corridor_ablation.sh A|B" >&2; exit 2 ;;
 esac
 # Each arm is today's default (agent=dacan, experiment=deadly_corridor) with one change; a lane goes through the
 # arms in this order, so that two lanes stopped part-way leave every finished arm with both seeds.

@@ -8,17 +8,15 @@
 # Run from a checkout of a fixed commit (git worktree add ../exp <commit>); RESULTS may point into another one.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-RUNS=${RUNS:-runs/fig3_deadly_corridor}
-RESULTS=${RESULTS:-experiments/results/fig3_deadly_corridor}
 BUDGET=(train.total_episodes=2500 train.total_steps=250000)
-mkdir -p "$RUNS" "$RESULTS"
 
 EXPERIMENT=deadly_corridor
 EVAL_EPISODES=20
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
+grid fig3_deadly_corridor "${1:-}"
 
-case "${1:-}" in
+case "$1" in
   A)
     run dacan_seed0 agent=dacan seed=0
     run dacan_seed1 agent=dacan seed=1
@@ -51,5 +49,4 @@ case "${1:-}" in
     # Algorithm 1's schedule (an update every agent step from the 32nd), once, to measure what the schedule does
     run dacan_paper_algorithm1_seed0 agent=dacan_paper seed=0 train.train_freq=1 train.learning_starts=32
     ;;
-  *) echo "usage: bash experiments/fig3.sh A|B" >&2; exit 2 ;;
 esac

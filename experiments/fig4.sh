@@ -9,17 +9,15 @@
 # fixed commit.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-RUNS=${RUNS:-runs/fig4_defend_the_center}
-RESULTS=${RESULTS:-experiments/results/fig4_defend_the_center}
-mkdir -p "$RUNS" "$RESULTS"
 
 EXPERIMENT=defend_the_center
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=250000)
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
+grid fig4_defend_the_center "${1:-}"
 
-case "${1:-}" in
+case "$1" in
   A)
     run dacan_seed0 agent=dacan seed=0
     run dacan_seed2 agent=dacan seed=2
@@ -28,5 +26,4 @@ case "${1:-}" in
     run dacan_seed1 agent=dacan seed=1
     run dacan_paper_seed0 agent=dacan_paper seed=0
     ;;
-  *) echo "usage: bash experiments/fig4.sh A|B" >&2; exit 2 ;;
 esac

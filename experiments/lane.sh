@@ -1,4 +1,18 @@
-# Sourced by the grid scripts (fig3.sh, platform.sh): `run NAME OVERRIDES...` trains one run into $RUNS/NAME with
+# Sourced by the grid scripts (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh).
+#
+# `grid NAME LANE`: LANE must be A or B (else the usage line, exit 2, before anything is made); RUNS and RESULTS
+# default to runs/NAME and experiments/results/NAME, and both are made.
+grid() {
+  case "$2" in
+    A|B) ;;
+    *) echo "usage: bash $0 A|B (got lane '$2')" >&2; exit 2 ;;
+  esac
+  RUNS=${RUNS:-runs/$1}
+  RESULTS=${RESULTS:-experiments/results/$1}
+  mkdir -p "$RUNS" "$RESULTS"
+}
+
+# `run NAME OVERRIDES...` trains one run into $RUNS/NAME with
 # `python -m dacan_jax.train $EXPERIMENT OVERRIDES... $BUDGET...`, evaluates it greedily for $EVAL_EPISODES episodes
 # and summarises it into $RESULTS/NAME/ (experiments/summarise.py). A run whose results folder holds a summary.json
 # is skipped, and one with a checkpoint in $RUNS resumes from it, so rerunning a lane goes on where it stopped.

@@ -7,22 +7,19 @@
 # with a summary.json is skipped, one with a checkpoint resumes. Run from a checkout of a fixed commit.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-RUNS=${RUNS:-runs/platform}
-RESULTS=${RESULTS:-experiments/results/platform}
-mkdir -p "$RUNS" "$RESULTS"
 
 EXPERIMENT=platform
 EVAL_EPISODES=1000
 BUDGET=()  # the experiment's own: 20,000 episodes
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
+grid platform "${1:-}"
 
 # Lane A takes the even seeds, lane B the odd ones; each goes through the agents seed by seed, so that a lane
 # stopped part-way leaves every agent with the same seeds.
-case "${1:-}" in
+case "$1" in
   A) seeds=(0 2 4 6 8) ;;
   B) seeds=(1 3 5 7 9) ;;
-  *) echo "usage: bash experiments/platform.sh A|B" >&2; exit 2 ;;
 esac
 for seed in "${seeds[@]}"; do
   for agent in mpdqn pdqn dacan hybrid_sac dacan_paper; do

@@ -1,0 +1,43 @@
+"""The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh): a bad lane
+is one line and exit 2 before any folder is made, and a run with a summary is skipped without starting Python."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh"]
+
+
+@pytest.mark.parametrize("script", GRIDS)
+@pytest.mark.parametrize("lane", [[], ["C"], ["a"]])
+def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
+    env = {**os.environ, "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+    out = subprocess.run(["bash", str(EXPERIMENTS / script), *lane], capture_output=True, text=True, env=env)
+    assert out.returncode == 2
+    assert out.stdout == ""
+    assert out.stderr.strip().splitlines() == [f"usage: bash {EXPERIMENTS / script} A|B (got lane '{''.join(lane)}')"]
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
+
+
+def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
+    """lane.sh's run: a finished run (its summary.json) is skipped without starting Python; the next one starts."""
+    (tmp_path / "results" / "done_seed0").mkdir(parents=True)
+    (tmp_path / "results" / "done_seed0" / "summary.json").write_text("{}")
+    bin_dir = tmp_path / "bin"  # a `python` that records its arguments and fails, so that nothing trains
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
+    (bin_dir / "python").chmod(0o755)
+    script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=(train.total_steps=10); '
+              f'grid probe_grid A; run done_seed0 seed=0; run next_seed1 seed=1; echo "rc=$?"')
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
+           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert f"skipping done_seed0: {tmp_path / 'results'}/done_seed0/summary.json exists" in out.stdout
+    assert out.stdout.strip().endswith("rc=1")  # the failed training is the run's status; evaluate never ran
+    calls = (tmp_path / "calls").read_text().splitlines()
+    assert calls == [f"-m dacan_jax.train experiment=probe seed=1 train.total_steps=10 "
+                     f"hydra.run.dir={tmp_path / 'runs'}/next_seed1"]
+    assert (tmp_path / "runs").is_dir()
