@@ -57,6 +57,9 @@ NoiseConf = structured("NoiseConf", NoiseConfig())
 EnvConf = structured("EnvConf", DoomEnvConfig(), skip=("seed",), extra=(
     ("num_envs", int, field(default=1)),  # engines stepped together, one batched act per step (threads)
     ("reward_scale", float, field(default=1.0)),  # rewards times this enter the replay buffer; returns are reported raw
+    # ViZDoom only: this much is added to the stored reward for each kill (before reward_scale), a shaping of the
+    # training signal; the returns reported, trained on or evaluated, stay the scenario's own.
+    ("kill_reward", float, field(default=0.0)),
     # A gymnasium id to train on in place of the ViZDoom scenario (experiment=gymnasium), and gym.make's kwargs.
     ("id", Optional[str], field(default=None)),
     ("kwargs", Dict[str, Any], field(default_factory=dict)),
@@ -149,7 +152,7 @@ def compose(overrides: typing.Sequence[str] = ()):
 # DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
 BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
 
-HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "id", "kwargs")  # the trainer's, not the engine's
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "kill_reward", "id", "kwargs")  # the trainer's, not the engine's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
@@ -211,6 +214,8 @@ def validate(cfg: Config) -> None:
                          f"buffer needs >= frame_stack + 2 = {cfg.env.frame_stack + 2} slots")
     if not (math.isfinite(cfg.env.reward_scale) and cfg.env.reward_scale > 0):
         raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
+    if not (math.isfinite(cfg.env.kill_reward) and cfg.env.kill_reward >= 0):
+        raise ValueError(f"env.kill_reward={cfg.env.kill_reward}; it must be a finite number >= 0")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_agent_config(cfg.agent).validate()
@@ -227,6 +232,9 @@ def validate(cfg: Config) -> None:
         from dacan_jax.envs.gymnasium_env import check_registered
 
         check_registered(cfg.env.id)
+        if cfg.env.kill_reward:
+            raise ValueError(f"env.kill_reward={cfg.env.kill_reward} needs ViZDoom's kill count; env.id={cfg.env.id!r} "
+                             f"has none (use env.kill_reward=0)")
         if cfg.agent.name not in GYMNASIUM_AGENTS:
             raise ValueError(f"agent={cfg.agent.name} maps its actions onto ViZDoom's buttons and cannot train on "
                              f"env.id={cfg.env.id!r}; valid there: {', '.join(GYMNASIUM_AGENTS)}")

@@ -42,6 +42,7 @@ class Schedule:
     checkpoint_every: int = 0  # 0: never (Callbacks.on_checkpoint is not called)
     reward_scale: float = 1.0  # rewards are stored scaled; returns are reported raw
     total_episodes: int | None = None  # stop after this many finished episodes too (None: steps only)
+    kill_reward: float = 0.0  # added to the stored (not the reported) reward per kill, from info["kills"]
 
     def finished(self, position: "Position") -> bool:
         """Whether a run at ``position`` has used its budget: ``total_steps``, or ``total_episodes`` when set."""
@@ -262,7 +263,8 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     # The schedule as plain locals: attribute reads in this loop add up over a million steps.
     total_steps, train_freq, batch_size = schedule.total_steps, schedule.train_freq, schedule.batch_size
     learning_starts, log_every, checkpoint_every = schedule.learning_starts, schedule.log_every_updates, schedule.checkpoint_every
-    reward_scale = schedule.reward_scale
+    reward_scale, kill_reward = schedule.reward_scale, schedule.kill_reward
+    kills_so_far = [0.0] * n  # each episode's kill count at its last step, for the kill_reward shaping
     total_episodes = schedule.total_episodes if schedule.total_episodes is not None else float("inf")
     step, updates = position.step, position.updates
     rate_step, rate_time = step, time.perf_counter()
@@ -292,7 +294,12 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                 # transition. The episode ends on the last real observation, as a truncation does.
                 end[i](newest_frame(obs[i]))
             else:
-                add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], reward * reward_scale, terminated,
+                stored = reward
+                if kill_reward:
+                    kills = float(info["kills"])
+                    stored += kill_reward * (kills - kills_so_far[i])
+                    kills_so_far[i] = kills
+                add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], stored * reward_scale, terminated,
                        truncated, newest_frame(next_obs))
             step += 1
             obs[i] = next_obs
@@ -311,7 +318,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                     break
                 done_envs.append((i, next_episode))
                 next_episode += 1
-                episode_return[i], episode_length[i] = 0.0, 0
+                episode_return[i], episode_length[i], kills_so_far[i] = 0.0, 0, 0.0
             if update_due(step, learning_starts, train_freq, buffer):
                 metrics = learner.update(buffer.sample(batch_size))
                 updates += 1  # counted here: reading learner.state.step would wait for the update

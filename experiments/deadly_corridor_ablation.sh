@@ -22,6 +22,7 @@ esac
 # Each arm is today's default (agent=dacan, experiment=deadly_corridor) with one change; a lane goes through the
 # arms in this order, so that two lanes stopped part-way leave every finished arm with both seeds.
 run "default_seed$seed" agent=dacan "seed=$seed"
+run "kill_reward_100_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed"  # +1 a kill at the 0.01 reward scale
 EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan "seed=$seed"  # n = 3: turn, walk, strafe
 run "shift_augmentation_seed$seed" agent=dacan agent.augmentation=shift "seed=$seed"
 run "rgb_seed$seed" agent=dacan env.rgb=true "seed=$seed"

@@ -1,0 +1,46 @@
+"""The host loop's reward handling: what enters the replay buffer against what is reported."""
+
+import jax
+import numpy as np
+
+from dacan_jax.agents import DacanConfig, make
+from dacan_jax.envs import HybridProbeEnv, spec_from_env
+from dacan_jax.loop import Learner, Schedule, SingleEnv, run_loop
+from dacan_jax.replay import ReplayBuffer
+from dacan_jax.seeding import SeedStreams
+
+
+class KillingProbe(HybridProbeEnv):
+    """The delayed probe (3 steps an episode) with a ViZDoom-like cumulative kill count in ``info``: 0, 1 and 3
+    kills after its steps, and a living reward of 0.25 a step beside the probe's own."""
+
+    KILLS = (0.0, 1.0, 3.0)
+
+    def reset(self, *, seed=None, options=None):
+        self._t = 0
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        info = dict(info, kills=self.KILLS[self._t])
+        self._t += 1
+        return obs, reward + 0.25, terminated, truncated, info
+
+
+def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
+    env = KillingProbe(num_discrete=2, num_continuous=1, delay=2)
+    agent = make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=16, actor_to_critic=16))
+    buffer = ReplayBuffer(64, env.observation_space.shape[:2], 1, 1)
+    # no update: learning would start after the budget
+    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, reward_scale=0.5,
+                        kill_reward=10.0)
+    result = run_loop(SingleEnv(env), agent, Learner(agent, agent.init(jax.random.key(0))), buffer, SeedStreams(0),
+                      schedule)
+    assert result.episode_returns and len(result.episode_returns) == 3 and result.episode_lengths == [3, 3, 3]
+    slots = buffer.has_transition[:buffer.total]
+    stored = buffer.reward[:buffer.total][slots].reshape(3, 3)
+    # each episode's kills 0 -> 1 -> 3 add 0, 10 and 20 before the scale; the raw return has none of it
+    raw = stored / 0.5 - np.array([0.0, 10.0, 20.0])
+    np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
+    np.testing.assert_allclose(raw[:, :2], 0.25)  # the waiting steps pay only the living reward
+    assert all(0.25 * 3 <= r <= 0.25 * 3 + 1 for r in result.episode_returns)
