@@ -21,6 +21,7 @@ CSV_FIELDS = (
     # added later: a metrics.csv of an earlier run gains these columns when it is resumed
     "ammo", "health", "td_target_mean", "continuous_abs_mean", "continuous_saturated_frac", "q_overestimation",
     "observed_return_mean", "engine_restarts", "skipped_updates",
+    "position_x", "position_y",  # ViZDoom: where the player was when the episode ended (map units)
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",

@@ -321,7 +321,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         info = end.info
         log.write(kind="episode", step=end.step, wall_time=wall(), episode=end.episode,
                   **{"return": end.episode_return}, kills=info.get("kills"), length=end.length,
-                  ammo=info.get("ammo"), health=info.get("health"), engine_restarts=engine_restarts())
+                  ammo=info.get("ammo"), health=info.get("health"), engine_restarts=engine_restarts(),
+                  position_x=info.get("position_x"), position_y=info.get("position_y"))
         diagnostics.on_episode_end(end.env_index)
         recent_returns.append(end.episode_return)
         if "kills" in info:

@@ -271,7 +271,8 @@ def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
 
 def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resume_goes_on(tmp_path):
     """``train.total_episodes``: Deadly Corridor's untrained episodes last tens of steps, so 3 end long
-    before the step budget; resumed with a budget of 5, the run goes on counting from its 3 episodes."""
+    before the step budget; resumed with a budget of 5, the run goes on counting from its 3 episodes. The
+    episode rows say where each ended (``position_x``)."""
     run_dir = tmp_path / "run"
     result = run_train("experiment=deadly_corridor", "train.total_episodes=3", "train.total_steps=5000", *TINY,
                        f"hydra.run.dir={run_dir}")
@@ -283,6 +284,9 @@ def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resu
     meta = json.loads((run_dir / "checkpoints" / str(step) / "meta" / "metadata").read_text())
     assert meta["episodes"] == 3 and meta["env_step"] == step
     assert f"done: {step} steps, 3 episodes" in result.stdout
+    for r in episodes:  # where the episode ended: Deadly Corridor pays the distance along x, -100 at death
+        dead = float(r["health"]) <= 0
+        assert float(r["return"]) == pytest.approx(float(r["position_x"]) - 100 * dead, abs=0.01), r
     provenance = json.loads((run_dir / "provenance.json").read_text())
     assert len(provenance) == 1 and provenance[0]["seeding"] == 2 and provenance[0]["from_step"] == 0
 
