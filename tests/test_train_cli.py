@@ -440,13 +440,15 @@ def test_an_offline_wandb_run_writes_its_files_and_resuming_reuses_its_id(tmp_pa
     assert len(runs) == 2 and all(r.name.endswith(f"-{run_id}") for r in runs)  # the same W&B run, continued
 
 
-def test_the_committed_deadly_corridor_policy_plays_with_no_training(tmp_path):
-    """``experiments/policies/deadly_corridor.npz``: DACAN's figure-3 run, played by name, as a fresh clone would."""
-    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", "policy=deadly_corridor", "episodes=1",
+@pytest.mark.parametrize("policy, min_kills", [("deadly_corridor", 1), ("defend_the_center", 5)])
+def test_the_committed_policies_play_with_no_training(tmp_path, policy, min_kills):
+    """``experiments/policies/<policy>.npz``: DACAN's best run of figure 3 and of figure 4, played by name, as a
+    fresh clone would; an untrained policy kills about one monster on Defend The Center."""
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"policy={policy}", "episodes=1",
                              f"out={tmp_path}"], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.startswith("evaluating dacan on deadly_corridor from ")
-    assert "experiments/policies/deadly_corridor.npz at step " in result.stdout.splitlines()[0]
+    assert result.stdout.startswith(f"evaluating dacan on {policy} from ")
+    assert f"experiments/policies/{policy}.npz at step " in result.stdout.splitlines()[0]
     summary = json.loads((tmp_path / "evaluation.json").read_text())
-    assert summary["policy"] == "deadly_corridor.npz" and summary["episodes"] == 1
-    assert summary["kills"]["mean"] >= 1  # a trained policy: it shoots
+    assert summary["policy"] == f"{policy}.npz" and summary["episodes"] == 1
+    assert summary["kills"]["mean"] >= min_kills  # a trained policy: it shoots
