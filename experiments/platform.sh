@@ -26,3 +26,8 @@ for seed in "${seeds[@]}"; do
     run "${agent}_seed${seed}" "agent=$agent" "seed=$seed"
   done
 done
+# Then DACAN with MP-DQN's multi-pass critic and P-DQN's sum over the actions in the actors' objective
+# (agent.multipass=true, docs/platform.md), the same seeds.
+for seed in "${seeds[@]}"; do
+  run "dacan_multipass_seed${seed}" agent=dacan agent.multipass=true "seed=$seed"
+done

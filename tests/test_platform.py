@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dacan_jax.agents import MpdqnConfig, PdqnConfig, make
+from dacan_jax.agents import DacanConfig, MpdqnConfig, PdqnConfig, make
+from dacan_jax.agents import dacan as dacan_module
 from dacan_jax.agents.pdqn import block_masks, inverting_gradients
 from dacan_jax.checkpointing import checkpoint_steps
 from dacan_jax.config import compose
@@ -177,6 +178,43 @@ def test_mpdqn_q_of_an_action_ignores_the_other_actions_parameters_and_pdqn_does
     np.testing.assert_array_equal(block_masks(spec.parameter_blocks, 3, 3), np.eye(3))
 
 
+@pytest.mark.parametrize("multipass", [True, False])
+def test_dacans_multipass_critic_reads_only_the_actions_own_block_and_trains_every_block(multipass):
+    """``agent.multipass``: Q(s, a_c)[k] ignores the other actions' parameters (DACAN's one-pass critic does not),
+    and the continuous actors' objective sums Q over the discrete actions, so that every block gets a gradient:
+    with the max, only the best action's block would."""
+    spec = EnvSpec(obs_shape=(9,), num_discrete=3, num_continuous=3, parameter_blocks=((0,), (1,), (2,)))
+    config = DacanConfig(torso_features=32, actor_to_critic=32, multipass=multipass)
+    networks = dacan_module.make_networks(spec, config)
+    params = networks.init(jax.random.key(0), spec.obs_shape)
+    q_fn = dacan_module.critic_q_function(networks, config, spec.parameter_blocks)
+    obs = jax.random.normal(jax.random.key(1), (8, 9))
+    projected = networks.project(params.critic, networks.features(params.critic, obs))
+    x = jax.random.uniform(jax.random.key(2), (8, 3), minval=-1, maxval=1)
+    moved = x.at[:, 1:].set(-x[:, 1:])
+    q, q_moved = q_fn(params.critic, projected, x), q_fn(params.critic, projected, moved)
+    assert q.shape == (2, 8, 3)  # the default's two heads
+    if multipass:
+        np.testing.assert_allclose(q[..., 0], q_moved[..., 0], rtol=1e-6, atol=1e-7)
+        assert not np.allclose(q[..., 1], q_moved[..., 1])
+    else:
+        assert np.max(np.abs(q[..., 0] - q_moved[..., 0])) > 1e-4
+
+    def objective(actions):
+        q_mixed = jnp.min(q_fn(params.critic, projected, actions), axis=0)[None]  # one actor: (1, B, k)
+        loss = dacan_module.multipass_continuous_actor_loss if multipass else dacan_module.continuous_actor_loss
+        return loss(q_mixed)
+
+    grad = jax.grad(objective)(x)
+    best = jnp.argmax(jnp.min(q, axis=0), axis=-1)
+    not_best = np.asarray(jax.nn.one_hot(best, 3) == 0)
+    if multipass:  # every block is trained, the best action's and the others'
+        assert np.all(np.abs(np.asarray(grad)) > 0)
+    else:  # the max: only the best action's Q, and it reads every block (P-DQN's false gradients)
+        assert np.any(np.abs(np.asarray(grad))[not_best] > 0)
+    assert dacan_module.multipass_continuous_actor_loss(jnp.ones((2, 4, 3))) == -6.0  # sum_j -mean_i sum_k 1
+
+
 def test_mpdqn_learns_platform_past_anything_a_random_policy_scores():
     """MP-DQN with the experiment's settings, 4,000 agent steps (about 1,000 episodes): a random policy
     returns ~0.15 on Platform; the floor is 0.5 over 50 greedy episodes."""
@@ -218,12 +256,14 @@ def test_each_new_agent_trains_through_the_cli_checkpoints_resumes_and_evaluates
     assert report["episodes"] == 5 and all(0.0 <= e["return"] <= 1.0 for e in report["per_episode"])
 
 
-def test_dacan_trains_on_platform_through_the_cli(tmp_path):
+@pytest.mark.parametrize("multipass", [False, True])
+def test_dacan_trains_on_platform_through_the_cli(tmp_path, multipass):
     run_dir = tmp_path / "run"
     result = run_cli("train", "experiment=platform", "agent=dacan", "train.total_episodes=40", "train.learning_starts=50",
-                     "train.batch_size=32", f"hydra.run.dir={run_dir}")
+                     "train.batch_size=32", f"agent.multipass={str(multipass).lower()}", f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "training dacan on dacan_jax/Platform-v0" in result.stdout and "40 episodes" in result.stdout
+    assert f"multipass: {str(multipass).lower()}" in (run_dir / ".hydra" / "config.yaml").read_text()
 
 
 def test_a_tuple_discrete_box_environment_that_is_not_platform_trains_through_the_gymnasium_experiment(tmp_path):

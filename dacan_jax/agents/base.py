@@ -345,3 +345,25 @@ def make_agent(name: str, config: Any, networks: Any, init, init_noise, act, upd
                  update_step=jit(update_step, donate_argnums=0), pure_act=act, pure_update_step=update_step,
                  action_spec=action_spec, to_env_action=to_env_action,
                  q_taken=None if q_taken is None else jax.jit(q_taken))
+
+
+def block_masks(parameter_blocks: tuple[tuple[int, ...], ...] | None, num_discrete: int, num_parameters: int) -> jax.Array:
+    """(K, n) float32: row k is 1 on the parameters of discrete action k (all ones without blocks)."""
+    if parameter_blocks is None:
+        return jnp.ones((num_discrete, num_parameters), jnp.float32)
+    masks = jnp.zeros((num_discrete, num_parameters), jnp.float32)
+    for k, block in enumerate(parameter_blocks):
+        masks = masks.at[k, jnp.asarray(block, jnp.int32)].set(1.0)
+    return masks
+
+
+def multipass_q(q_from_projection, masks: jax.Array):
+    """MP-DQN's multi-pass (Bester, James and Konidaris 2019): pass k sees the parameters times ``masks[k]``
+    and Q[k] is read from pass k. ``q_from_projection(params, projected, parameters)`` gives ([H,] B, K);
+    the passes, (K, [H,] B, K), become ([H,] B, K)."""
+
+    def q(params, projected: jax.Array, parameters: jax.Array) -> jax.Array:
+        passes = jax.vmap(lambda m: q_from_projection(params, projected, parameters * m))(masks)
+        return jnp.diagonal(passes, axis1=0, axis2=-1)
+
+    return q

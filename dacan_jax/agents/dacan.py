@@ -12,6 +12,11 @@ The losses, one function each, in the paper's notation (batch of N transitions, 
                  or, with ``discrete_actor_loss="expected"``, 1/N sum_i -sum_k mu_d(k | s_i) A(s_i, k)
 - targets        theta' <- tau * theta + (1 - tau) * theta'  for every network (Polyak, DDPG's tau)
 
+With ``multipass=True`` on a parameterised action space (block k of a_c belongs to discrete action k), Q(s, a_c)[k]
+is computed from block k alone, one pass per k (Bester, James and Konidaris 2019, eq. 6: Q_k(s, x_k 1_k)), and the
+continuous actors' objective becomes J = -1/N sum_i sum_{a_d} Q(s_i, .., mu_c^j(s_i), .., a_d) (P-DQN's, Xiong et
+al. 2018): with the max, block j would be trained only where its own action is the best one.
+
 ``update_step`` computes all of them from one batch and the same parameters, takes one gradient
 of their sum (each network's gradient only reaches it: the others' outputs are stop-gradients),
 steps three Adam optimizers and moves every target by tau.
@@ -34,6 +39,7 @@ from dacan_jax.agents.base import (
     Agent,
     OnlineAndTarget,
     augment_batch,
+    block_masks,
     bootstrap_discount,
     entropy,
     explore_continuous,
@@ -41,6 +47,7 @@ from dacan_jax.agents.base import (
     make_agent,
     make_optimizer,
     make_update_step,
+    multipass_q,
     polyak,
     validate_augmentation,
     validate_common,
@@ -85,6 +92,11 @@ class DacanConfig:
     noise_final_fraction: float = 0.1
     # "shift": DrQ's random shift (pad 4, per sample) of s and s' inside update_step; paper: "none".
     augmentation: str = "none"
+    # On a parameterised action space (a parameter block per discrete action, e.g. Platform): True makes
+    # Q(s, a_c)[k] read only block k of a_c (MP-DQN's multi-pass, one pass per k) and the continuous
+    # actors maximise sum_k Q_k, P-DQN's objective, in place of max_k Q_k. Ignored without blocks
+    # (ViZDoom's Box(n)), as in P-DQN. Paper: False.
+    multipass: bool = False
 
     @classmethod
     def paper(cls) -> "DacanConfig":
@@ -159,6 +171,12 @@ def continuous_actor_loss(q_mixed: jax.Array) -> jax.Array:
     return -jnp.sum(jnp.mean(jnp.max(q_mixed, axis=-1), axis=-1))
 
 
+def multipass_continuous_actor_loss(q_mixed: jax.Array) -> jax.Array:
+    """sum_j -mean_i sum_{a_d} Q(s_i, .., mu_c^j(s_i), .., a_d), with ``multipass``; ``q_mixed``: (n, B, k)."""
+    chex.assert_rank(q_mixed, 3)
+    return -jnp.sum(jnp.mean(jnp.sum(q_mixed, axis=-1), axis=-1))
+
+
 def discrete_advantage(q: jax.Array, probs: jax.Array) -> jax.Array:
     """A(s, a) = Q(s, a) - V(s), V(s) = sum_a pi(a|s) Q(s, a). (B, k) -> (B, k), no gradient."""
     chex.assert_equal_shape([q, probs])
@@ -197,8 +215,26 @@ def with_head_axis(networks: HybridNetworks, q: jax.Array) -> jax.Array:
     return q if networks.head_axis else q[None]
 
 
-def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
-    """The sum of DACAN's losses as a function of the online params, and its metrics."""
+def uses_multipass(config: DacanConfig, parameter_blocks) -> bool:
+    """``multipass`` acts only on a parameterised action space (a parameter block per discrete action)."""
+    return config.multipass and parameter_blocks is not None
+
+
+def critic_q_function(networks: HybridNetworks, config: DacanConfig, parameter_blocks=None):
+    """``q(critic_params, projected, a_c)``: the critic's Q from its projected state half, in one pass, or one
+    pass per discrete action with ``multipass`` on a parameterised space."""
+    if not uses_multipass(config, parameter_blocks):
+        return networks.q_from_projection
+    masks = block_masks(parameter_blocks, networks.num_discrete, networks.num_continuous)
+    return multipass_q(networks.q_from_projection, masks)
+
+
+def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks=None):
+    """The sum of DACAN's losses as a function of the online params, and its metrics. ``parameter_blocks``
+    (the env spec's) is what ``multipass`` needs."""
+    q_from_projection = critic_q_function(networks, config, parameter_blocks)
+    actor_objective = (multipass_continuous_actor_loss if uses_multipass(config, parameter_blocks)
+                       else continuous_actor_loss)
 
     def loss_fn(online: HybridParams, target: HybridParams, batch: Batch):
         # Base features of s_i (online critic) and s_{i+1} (target critic).
@@ -210,12 +246,13 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         # Critic: y_i from the target networks (the minimum over the heads with critic_heads=2),
         # J_Q at the taken actions, summed over the heads.
         next_actions = networks.continuous_actions(target.continuous_actors, actor_input_next)
-        q_next = jnp.min(with_head_axis(networks, networks.q_values(target.critic, features_next, next_actions)), axis=0)
+        q_next = jnp.min(with_head_axis(networks, q_from_projection(
+            target.critic, networks.project(target.critic, features_next), next_actions)), axis=0)
         td_target = jax.lax.stop_gradient(
             critic_td_target(batch.reward, batch.terminated, q_next, bootstrap_discount(batch, config.gamma)))
         # The critic head's state half, shared by Q at the taken actions and at the actors' ones.
         projected = networks.project(online.critic, features)
-        q_heads = with_head_axis(networks, networks.q_from_projection(online.critic, projected, batch.action_continuous))
+        q_heads = with_head_axis(networks, q_from_projection(online.critic, projected, batch.action_continuous))
         loss_critic = jnp.sum(jax.vmap(critic_loss, in_axes=(0, None, None))(q_heads, batch.action_discrete, td_target))
         q = jnp.min(q_heads, axis=0)  # (B, k)
 
@@ -226,8 +263,8 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig):
         mixed = mixed_continuous_actions(online_actions, target_actions)
         frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
         q_mixed = jax.vmap(lambda actions: jnp.min(with_head_axis(
-            networks, networks.q_from_projection(frozen_critic, frozen_projected, actions)), axis=0))(mixed)
-        loss_continuous = continuous_actor_loss(q_mixed)
+            networks, q_from_projection(frozen_critic, frozen_projected, actions)), axis=0))(mixed)
+        loss_continuous = actor_objective(q_mixed)
 
         # Discrete actor: -log pi(a_i|s_i) A(s_i, a_i), A from the critic at the taken continuous actions.
         logits = networks.discrete_logits(online.discrete_actor, actor_input)
@@ -266,7 +303,8 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
     discrete_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
     continuous_opt = make_optimizer(config.actor_learning_rate, config.max_grad_norm)
     noise = make_noise(config.noise)
-    loss_fn = make_loss_fn(networks, config)
+    q_from_projection = critic_q_function(networks, config, env_spec.parameter_blocks)
+    loss_fn = make_loss_fn(networks, config, env_spec.parameter_blocks)
 
     def init(key: jax.Array) -> DacanState:
         k_params, k_state = jax.random.split(key)
@@ -312,7 +350,7 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
     def q_taken(state: DacanState, batch: Batch) -> jax.Array:
         """(B,) Q(s_i, a_c, a_d) at the stored actions (the minimum over the heads), for diagnostics."""
         critic = state.params.online.critic
-        q = networks.q_values(critic, networks.features(critic, batch.obs), batch.action_continuous)
+        q = q_from_projection(critic, networks.project(critic, networks.features(critic, batch.obs)), batch.action_continuous)
         q = jnp.min(with_head_axis(networks, q), axis=0)
         return jnp.take_along_axis(q, batch.action_discrete[:, None], axis=-1)[:, 0]
 

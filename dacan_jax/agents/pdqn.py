@@ -42,11 +42,13 @@ from dacan_jax.agents.base import (
     ActionSpec,
     Agent,
     OnlineAndTarget,
+    block_masks,
     bootstrap_discount,
     linear_schedule,
     make_agent,
     make_optimizer,
     make_update_step,
+    multipass_q,
     polyak,
     validate_common,
 )
@@ -142,16 +144,6 @@ class ParameterNetwork(nn.Module):
 # -- the pieces of the equations ----------------------------------------------------------------------
 
 
-def block_masks(parameter_blocks: tuple[tuple[int, ...], ...] | None, num_discrete: int, num_parameters: int) -> jax.Array:
-    """(K, n) float32: row k is 1 on the parameters of discrete action k (all ones without blocks)."""
-    if parameter_blocks is None:
-        return jnp.ones((num_discrete, num_parameters), jnp.float32)
-    masks = jnp.zeros((num_discrete, num_parameters), jnp.float32)
-    for k, block in enumerate(parameter_blocks):
-        masks = masks.at[k, jnp.asarray(block, jnp.int32)].set(1.0)
-    return masks
-
-
 @jax.custom_vjp
 def inverting_gradients(x: jax.Array) -> jax.Array:
     """The identity on parameters in [-1, 1], whose backward pass inverts the gradients (Hausknecht and
@@ -194,14 +186,16 @@ def make_pdqn(env_spec: EnvSpec, config: PdqnConfig = PdqnConfig()) -> Agent:
     x_opt = make_optimizer(config.parameter_learning_rate, config.max_grad_norm)
     noise = make_noise(config.noise)
 
+    def one_pass(q_params, projected: jax.Array, parameters: jax.Array) -> jax.Array:
+        return q_network.apply(q_params, projected, parameters, method=Critic.q_from_projection)
+
+    q_from_projection = multipass_q(one_pass, masks) if multipass else one_pass
+
     def q_values(q_params, obs: jax.Array, parameters: jax.Array) -> jax.Array:
         """(B, K): Q(s, k, x) for every k, P-DQN's one pass or MP-DQN's K passes (pass k sees block k)."""
         features = q_network.apply(q_params, obs, method=Critic.features)
         projected = q_network.apply(q_params, features, method=Critic.project)  # the state's half, once
-        if not multipass:
-            return q_network.apply(q_params, projected, parameters, method=Critic.q_from_projection)
-        passes = jax.vmap(lambda m: q_network.apply(q_params, projected, parameters * m, method=Critic.q_from_projection))(masks)
-        return jnp.diagonal(passes, axis1=0, axis2=2)  # (K, B, K) -> (B, K): Q_k from pass k
+        return q_from_projection(q_params, projected, parameters)
 
     def init(key: jax.Array) -> PdqnState:
         k_q, k_x, k_state = jax.random.split(key, 3)
