@@ -337,13 +337,18 @@ PLATFORM_ID = registration.PLATFORM_ID  # experiment=platform's (dacan_jax.envs.
 REFERENCE_PLATFORM_ID = "gym_platform:Platform-v0"  # the hybrid-platform package's, which it reproduces
 
 
+PLATFORM_AGENTS = (("mpdqn", "mpdqn", ()), ("pdqn", "pdqn", ()), ("dacan", "dacan", ("agent.multipass=false",)),
+                   ("dacan_multipass", "dacan", ("agent.multipass=true",)), ("hybrid_sac", "hybrid_sac", ()))
+
+
 def platform_agents():
-    """The Platform agents' configs as ``experiment=platform agent=<name>`` composes them (with
-    conf/experiment_agent/platform_<name>.yaml)."""
+    """(row, agent, config) of the Platform agents as ``experiment=platform agent=<agent> OVERRIDES`` composes
+    them (with conf/experiment_agent/platform_<agent>.yaml); DACAN with its one critic pass and with
+    ``agent.multipass`` (a pass per discrete action)."""
     from dacan_jax.config import compose, to_agent_config
 
-    return tuple((name, to_agent_config(compose(["experiment=platform", f"agent={name}"]).agent))
-                 for name in ("mpdqn", "pdqn", "dacan", "hybrid_sac"))
+    return tuple((row, name, to_agent_config(compose(["experiment=platform", f"agent={name}", *overrides]).agent))
+                 for row, name, overrides in PLATFORM_AGENTS)
 
 
 def platform_env_ms(env_id: str, actions: list, rounds: int = 3) -> float:
@@ -391,7 +396,7 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
                   reward=rng.uniform(0, 0.1, 128).astype(np.float32), terminated=np.zeros(128, np.float32),
                   next_obs=rng.uniform(-1, 1, (128, *spec.obs_shape)).astype(np.float32))
     batch = jax.device_put(batch)
-    for name, config in platform_agents():
+    for row, name, config in platform_agents():
         agent = make(name, spec, config)
         state = agent.init(jax.random.key(0))
         noise_state, key = agent.init_noise(jax.random.key(1)), jax.random.key(2)
@@ -408,7 +413,7 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
         for _ in range(iters):
             state, _ = agent.update_step(state, batch)
         jax.block_until_ready(state)
-        agents[name] = {"act_ms": act_ms, "update_ms": 1e3 * (time.perf_counter() - start) / iters}
+        agents[row] = {"act_ms": act_ms, "update_ms": 1e3 * (time.perf_counter() - start) / iters}
 
     overrides = ["experiment=platform", "agent=mpdqn", f"train.total_steps={trainer_steps}", "train.total_episodes=null",
                  "train.learning_starts=200", "train.log_every_updates=50", f"checkpoint.every_steps={trainer_steps}",

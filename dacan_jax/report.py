@@ -169,7 +169,12 @@ def group_runs(runs: list[Run], by: str) -> dict[tuple, list[Run]]:
         by_name = defaultdict(list)
         for run in runs:
             by_name[(run.experiment, re.sub(r"_seed\d+$", "", run.path.name))].append(run)
-        return dict(by_name)
+        # The overrides every run of an arm shares (agent.multipass=true) name its config.
+        named = {}
+        for key, group in by_name.items():
+            shared = sorted(set.intersection(*(set(run.overrides) for run in group)))
+            named[key + ((" ".join(shared),) if shared else ())] = group
+        return named
     named = {}
     for key, group in by_agent.items():
         configs: list[tuple[dict, list[Run]]] = []

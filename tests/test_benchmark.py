@@ -40,7 +40,7 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
     assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
     assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     assert data["matmul_update_shape"]["gflops"] > 0
-    assert set(data["platform"]["agents"]) == {"mpdqn", "pdqn", "dacan", "hybrid_sac"} and "platform trainer (mpdqn" in result.stdout
+    assert set(data["platform"]["agents"]) == {"mpdqn", "pdqn", "dacan", "dacan_multipass", "hybrid_sac"} and "platform trainer (mpdqn" in result.stdout
     assert data["platform"]["reference_env_step_ms"] > 0 and data["platform"]["trainer_mpdqn_reference_env_steps_per_s"] > 0
     assert "the reference (hybrid-platform)" in result.stdout
     numbers = dict(positive_numbers(data))

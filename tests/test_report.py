@@ -147,6 +147,11 @@ def test_group_by_name_keeps_a_preset_apart_from_its_agent_and_tests_it_against_
     for name, seed, greedy in (("dacan_seed0", 0, 5.0), ("dacan_seed1", 1, 7.0), ("dacan_seed2", 2, 6.0),
                                ("dacan_paper_seed0", 0, 1.0), ("dacan_paper_seed1", 1, 2.0), ("dacan_paper_seed2", 2, 1.5)):
         write_result(tmp_path / name, "dacan", seed, [greedy] * 120, greedy)  # a preset runs under its agent's name
+    for seed, greedy in ((0, 6.0), (1, 8.0)):  # an arm set apart by an override, named by it in the config column
+        folder = tmp_path / f"dacan_multipass_seed{seed}"
+        write_result(folder, "dacan", seed, [greedy] * 120, greedy)
+        (folder / "summary.json").write_text(json.dumps({"agent_steps": 12_000, "overrides": [
+            "experiment=defend_the_center", "agent=dacan", "agent.multipass=true", f"env.kill_reward={seed}", f"seed={seed}"]}))
     out = tmp_path / "report"
     result = subprocess.run([sys.executable, "-m", "dacan_jax.report", str(tmp_path / "*_seed*"), "--out", str(out),
                              "--group-by", "name", "--no-evaluate"], capture_output=True, text=True, timeout=120)
@@ -154,10 +159,15 @@ def test_group_by_name_keeps_a_preset_apart_from_its_agent_and_tests_it_against_
     report = json.loads((out / "report.json").read_text())
     assert report["defend_the_center | dacan"]["greedy_per_seed"] == [5.0, 7.0, 6.0]
     assert report["defend_the_center | dacan_paper"]["greedy_per_seed"] == [1.0, 2.0, 1.5]
-    (row,) = report["comparisons"]
+    assert report["defend_the_center | dacan_multipass | agent.multipass=true"]["greedy_per_seed"] == [6.0, 8.0]
+    row, multipass = sorted(report["comparisons"], key=lambda r: r["b"] != "dacan_paper")
     assert row["a"] == "dacan" and row["b"] == "dacan_paper" and row["greedy"]["difference"] == 4.5
+    assert multipass["b"] == "dacan_multipass agent.multipass=true" and multipass["greedy"]["difference"] == -1.0
     assert row["greedy"]["permutation_p"] == pytest.approx(2 / 20)  # 3 against 3 seeds: the smallest p there is
-    assert "| defend_the_center | dacan_paper | +4.50 |" in (out / "report.md").read_text()
+    markdown = (out / "report.md").read_text()
+    assert "| defend_the_center | dacan_paper | +4.50 |" in markdown
+    assert "| defend_the_center | dacan_multipass | agent.multipass=true | 2 |" in markdown
+    assert "| defend_the_center | dacan_paper | (defaults) | 3 |" in markdown
 
 
 def test_status_counts_an_episode_budget(tmp_path):
