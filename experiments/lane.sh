@@ -1,4 +1,4 @@
-# Sourced by the grid scripts (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh).
+# Sourced by the grid scripts (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh, deadly_corridor_combined.sh).
 #
 # `grid NAME LANE`: LANE must be A or B (else the usage line, exit 2, before anything is made); RUNS and RESULTS
 # default to runs/NAME and experiments/results/NAME, and both are made.

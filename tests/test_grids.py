@@ -1,4 +1,5 @@
-"""The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh): a bad lane
+"""The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
+deadly_corridor_combined.sh): a bad lane
 is one line and exit 2 before any folder is made, and a run with a summary is skipped without starting Python."""
 
 import os
@@ -8,7 +9,7 @@ from pathlib import Path
 import pytest
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh"]
+GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "deadly_corridor_combined.sh"]
 
 
 @pytest.mark.parametrize("script", GRIDS)
