@@ -60,6 +60,9 @@ EnvConf = structured("EnvConf", DoomEnvConfig(), skip=("seed",), extra=(
     # ViZDoom only: this much is added to the stored reward for each kill (before reward_scale), a shaping of the
     # training signal; the returns reported, trained on or evaluated, stay the scenario's own.
     ("kill_reward", float, field(default=0.0)),
+    # ViZDoom only: this much is taken from the stored reward for each point of health lost (before reward_scale);
+    # as kill_reward, the returns reported stay the scenario's own.
+    ("damage_penalty", float, field(default=0.0)),
     # A gymnasium id to train on in place of the ViZDoom scenario (experiment=gymnasium), and gym.make's kwargs.
     ("id", Optional[str], field(default=None)),
     ("kwargs", Dict[str, Any], field(default_factory=dict)),
@@ -152,7 +155,7 @@ def compose(overrides: typing.Sequence[str] = ()):
 # DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
 BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
 
-HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "kill_reward", "id", "kwargs")  # the trainer's, not the engine's
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "kill_reward", "damage_penalty", "id", "kwargs")  # the trainer's, not the engine's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
@@ -216,6 +219,8 @@ def validate(cfg: Config) -> None:
         raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
     if not (math.isfinite(cfg.env.kill_reward) and cfg.env.kill_reward >= 0):
         raise ValueError(f"env.kill_reward={cfg.env.kill_reward}; it must be a finite number >= 0")
+    if not (math.isfinite(cfg.env.damage_penalty) and cfg.env.damage_penalty >= 0):
+        raise ValueError(f"env.damage_penalty={cfg.env.damage_penalty}; it must be a finite number >= 0")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_agent_config(cfg.agent).validate()
@@ -235,6 +240,9 @@ def validate(cfg: Config) -> None:
         if cfg.env.kill_reward:
             raise ValueError(f"env.kill_reward={cfg.env.kill_reward} needs ViZDoom's kill count; env.id={cfg.env.id!r} "
                              f"has none (use env.kill_reward=0)")
+        if cfg.env.damage_penalty:
+            raise ValueError(f"env.damage_penalty={cfg.env.damage_penalty} needs ViZDoom's health; env.id={cfg.env.id!r} "
+                             f"has none (use env.damage_penalty=0)")
         if cfg.agent.name not in GYMNASIUM_AGENTS:
             raise ValueError(f"agent={cfg.agent.name} maps its actions onto ViZDoom's buttons and cannot train on "
                              f"env.id={cfg.env.id!r}; valid there: {', '.join(GYMNASIUM_AGENTS)}")

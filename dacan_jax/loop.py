@@ -43,6 +43,7 @@ class Schedule:
     reward_scale: float = 1.0  # rewards are stored scaled; returns are reported raw
     total_episodes: int | None = None  # stop after this many finished episodes too (None: steps only)
     kill_reward: float = 0.0  # added to the stored (not the reported) reward per kill, from info["kills"]
+    damage_penalty: float = 0.0  # taken from the stored reward per point of health lost, from info["health"]
 
     def finished(self, position: "Position") -> bool:
         """Whether a run at ``position`` has used its budget: ``total_steps``, or ``total_episodes`` when set."""
@@ -247,9 +248,11 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     def new_noise(episode: int):
         return learner.init_noise(jax.random.fold_in(noise_key, episode))
 
-    obs, noise = [], []
+    obs, noise, health_before = [], [], []  # health_before: each episode's health at its last step (damage_penalty)
     for i, env in enumerate(envs.envs):
-        obs.append(env.reset(seed=streams.episode_seed(position.episodes + i))[0])
+        first_obs, first_info = env.reset(seed=streams.episode_seed(position.episodes + i))
+        obs.append(first_obs)
+        health_before.append(first_info.get("health"))
         noise.append(new_noise(position.episodes + i))
     next_episode = position.episodes + n
     noise_state = jax.tree.map(lambda *xs: jnp.stack(xs), *noise)
@@ -263,7 +266,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     # The schedule as plain locals: attribute reads in this loop add up over a million steps.
     total_steps, train_freq, batch_size = schedule.total_steps, schedule.train_freq, schedule.batch_size
     learning_starts, log_every, checkpoint_every = schedule.learning_starts, schedule.log_every_updates, schedule.checkpoint_every
-    reward_scale, kill_reward = schedule.reward_scale, schedule.kill_reward
+    reward_scale, kill_reward, damage_penalty = schedule.reward_scale, schedule.kill_reward, schedule.damage_penalty
     kills_so_far = [0.0] * n  # each episode's kill count at its last step, for the kill_reward shaping
     total_episodes = schedule.total_episodes if schedule.total_episodes is not None else float("inf")
     step, updates = position.step, position.updates
@@ -299,6 +302,11 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                     kills = float(info["kills"])
                     stored += kill_reward * (kills - kills_so_far[i])
                     kills_so_far[i] = kills
+                if damage_penalty:
+                    health = max(float(info["health"]), 0.0)  # the engine reports a dead player's health below 0
+                    if health_before[i] is not None:
+                        stored -= damage_penalty * max(health_before[i] - health, 0.0)  # pickups are not paid
+                    health_before[i] = health
                 add[i](newest_frame(obs[i]), int(discrete[i]), continuous[i], stored * reward_scale, terminated,
                        truncated, newest_frame(next_obs))
             step += 1
@@ -312,7 +320,8 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                 if callbacks.on_episode is not None:
                     callbacks.on_episode(EpisodeEnd(step, position.episodes, i, episode_return[i], episode_length[i], info))
                 try:
-                    obs[i] = envs.envs[i].reset(seed=streams.episode_seed(next_episode))[0]
+                    obs[i], reset_info = envs.envs[i].reset(seed=streams.episode_seed(next_episode))
+                    health_before[i] = reset_info.get("health")
                 except EngineFailure as error:
                     result.failure = f"{error}; stopped at step {step}"
                     break

@@ -275,7 +275,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
                         train_freq=int(cfg.train.train_freq), batch_size=int(cfg.train.batch_size),
                         log_every_updates=int(cfg.train.log_every_updates),
                         checkpoint_every=int(cfg.checkpoint.every_steps), reward_scale=float(cfg.env.reward_scale),
-                        kill_reward=float(cfg.env.kill_reward),
+                        kill_reward=float(cfg.env.kill_reward), damage_penalty=float(cfg.env.damage_penalty),
                         total_episodes=None if cfg.train.total_episodes is None else int(cfg.train.total_episodes))
     diagnostics = Diagnostics(agent, [buffer] if len(envs) == 1 else buffer.buffers,
                               float(getattr(agent.config, "gamma", 0.99)), streams.diagnostics_seed())

@@ -44,3 +44,39 @@ def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
     np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
     np.testing.assert_allclose(raw[:, :2], 0.25)  # the waiting steps pay only the living reward
     assert all(0.25 * 3 <= r <= 0.25 * 3 + 1 for r in result.episode_returns)
+
+
+class WoundedProbe(HybridProbeEnv):
+    """The delayed probe (3 steps an episode) with a ViZDoom-like health in ``info``: 100 at the reset, then 80, 90
+    (a pickup) and -10 (dead: the engine reports health below 0) after its steps."""
+
+    HEALTH = (80.0, 90.0, -10.0)
+
+    def reset(self, *, seed=None, options=None):
+        self._t = 0
+        obs, info = super().reset(seed=seed, options=options)
+        return obs, dict(info, health=100.0)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        info = dict(info, health=self.HEALTH[self._t])
+        self._t += 1
+        return obs, reward, terminated, truncated, info
+
+
+def test_damage_penalty_takes_health_lost_from_the_stored_reward_and_not_the_reported_return():
+    env = WoundedProbe(num_discrete=2, num_continuous=1, delay=2)
+    agent = make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=16, actor_to_critic=16))
+    buffer = ReplayBuffer(64, env.observation_space.shape[:2], 1, 1)
+    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, reward_scale=0.5,
+                        damage_penalty=0.25)
+    result = run_loop(SingleEnv(env), agent, Learner(agent, agent.init(jax.random.key(0))), buffer, SeedStreams(0),
+                      schedule)
+    assert len(result.episode_returns) == 3
+    slots = buffer.has_transition[:buffer.total]
+    stored = buffer.reward[:buffer.total][slots].reshape(3, 3)
+    # each episode loses 20 (100 -> 80), gains 10 (unpaid) and loses 90 (down to 0, not to -10); every episode
+    # starts again from the reset's 100
+    raw = stored / 0.5 + 0.25 * np.array([20.0, 0.0, 90.0])
+    np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
+    np.testing.assert_allclose(raw[:, :2], 0.0, atol=1e-6)  # the probe pays only at an episode's last step

@@ -284,6 +284,7 @@ def test_a_tuple_discrete_box_environment_that_is_not_platform_trains_through_th
     (["experiment=platform", "agent=mpdqn", "agent.initial_parameters=[0.1]"], "initial_parameters has 1 values for 3"),
     (["experiment=platform", "agent=pdqn", "agent.parameter_tau=0"], "parameter_tau=0.0; it must lie in (0, 1]"),
     (["experiment=platform", "env.kill_reward=1"], "env.kill_reward=1.0 needs ViZDoom's kill count"),
+    (["experiment=platform", "env.damage_penalty=1"], "env.damage_penalty=1.0 needs ViZDoom's health"),
 ])
 def test_bad_gymnasium_input_is_one_line_exit_2(tmp_path, args, message):
     result = run_cli("train", *args, f"hydra.run.dir={tmp_path / 'run'}", timeout=120)

@@ -382,13 +382,14 @@ def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_pat
 
 def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     """n-step returns, DrQ-v2's critic trunk with twin heads, augmentation, decaying noise, the HUD and
-    a reward scale and a kill reward through the CLI; the diagnostics columns hold numbers of the right range, and
+    a reward scale, a kill reward and a damage penalty through the CLI; the diagnostics columns hold numbers of the right range, and
     the returns stay the scenario's, raw and unshaped (Defend The Center: +1 a kill, -1 at death)."""
     run_dir = tmp_path / "run"
     result = run_train("experiment=defend_the_center", "train.total_steps=400", "checkpoint.every_steps=400", *TINY,
                        "agent.n_step=3", "agent.critic_trunk=16", "agent.actor_to_critic=64", "agent.critic_heads=2",
                        "agent.augmentation=shift", "agent.noise_decay_updates=100", "env.render_hud=true",
-                       "env.reward_scale=0.01", "env.kill_reward=5", f"hydra.run.dir={run_dir}")
+                       "env.reward_scale=0.01", "env.kill_reward=5", "env.damage_penalty=0.5",
+                       f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
     rows = read_rows(run_dir)
     episodes = [r for r in rows if r["kind"] == "episode"]
@@ -406,7 +407,7 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     assert all(np.isfinite(float(r["q_overestimation"])) and float(r["observed_return_mean"]) != 0 for r in late)
     config = (run_dir / ".hydra" / "config.yaml").read_text()
     assert "n_step: 3" in config and "render_hud: true" in config and "reward_scale: 0.01" in config
-    assert "kill_reward: 5.0" in config
+    assert "kill_reward: 5.0" in config and "damage_penalty: 0.5" in config
 
 
 @pytest.mark.parametrize("args, message", [
@@ -416,6 +417,7 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     (["env.reward_scale=0"], "env.reward_scale=0"),
     (["env.kill_reward=-1"], "env.kill_reward=-1.0; it must be a finite number >= 0"),
     (["env.kill_reward=nan"], "env.kill_reward=nan"),
+    (["env.damage_penalty=-0.5"], "env.damage_penalty=-0.5; it must be a finite number >= 0"),
 ])
 def test_bad_learning_options_are_one_line(args, message):
     result = run_train("experiment=defend_the_center", *args, timeout=120)
