@@ -29,3 +29,4 @@ run "rgb_seed$seed" agent=dacan env.rgb=true "seed=$seed"
 run "n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
 run "entropy_0.03_seed$seed" agent=dacan agent.entropy_coef=0.03 "seed=$seed"
 run "frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
+run "damage_penalty_1_seed$seed" agent=dacan env.damage_penalty=1 "seed=$seed"  # -1 a point of health lost
