@@ -27,18 +27,21 @@ class KillingProbe(HybridProbeEnv):
         return obs, reward + 0.25, terminated, truncated, info
 
 
-def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
-    env = KillingProbe(num_discrete=2, num_continuous=1, delay=2)
+def run_three_episodes(env, **shaping):
+    """Nine steps (three episodes of the delayed probe) with a reward scale of 0.5 and ``shaping``, no update
+    (learning would start after the budget); the result, and the stored rewards, one row an episode."""
     agent = make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=16, actor_to_critic=16))
     buffer = ReplayBuffer(64, env.observation_space.shape[:2], 1, 1)
-    # no update: learning would start after the budget
-    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, reward_scale=0.5,
-                        kill_reward=10.0)
+    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, reward_scale=0.5, **shaping)
     result = run_loop(SingleEnv(env), agent, Learner(agent, agent.init(jax.random.key(0))), buffer, SeedStreams(0),
                       schedule)
     assert result.episode_returns and len(result.episode_returns) == 3 and result.episode_lengths == [3, 3, 3]
     slots = buffer.has_transition[:buffer.total]
-    stored = buffer.reward[:buffer.total][slots].reshape(3, 3)
+    return result, buffer.reward[:buffer.total][slots].reshape(3, 3)
+
+
+def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
+    result, stored = run_three_episodes(KillingProbe(num_discrete=2, num_continuous=1, delay=2), kill_reward=10.0)
     # each episode's kills 0 -> 1 -> 3 add 0, 10 and 20 before the scale; the raw return has none of it
     raw = stored / 0.5 - np.array([0.0, 10.0, 20.0])
     np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
@@ -65,16 +68,7 @@ class WoundedProbe(HybridProbeEnv):
 
 
 def test_damage_penalty_takes_health_lost_from_the_stored_reward_and_not_the_reported_return():
-    env = WoundedProbe(num_discrete=2, num_continuous=1, delay=2)
-    agent = make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=16, actor_to_critic=16))
-    buffer = ReplayBuffer(64, env.observation_space.shape[:2], 1, 1)
-    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, reward_scale=0.5,
-                        damage_penalty=0.25)
-    result = run_loop(SingleEnv(env), agent, Learner(agent, agent.init(jax.random.key(0))), buffer, SeedStreams(0),
-                      schedule)
-    assert len(result.episode_returns) == 3
-    slots = buffer.has_transition[:buffer.total]
-    stored = buffer.reward[:buffer.total][slots].reshape(3, 3)
+    result, stored = run_three_episodes(WoundedProbe(num_discrete=2, num_continuous=1, delay=2), damage_penalty=0.25)
     # each episode loses 20 (100 -> 80), gains 10 (unpaid) and loses 90 (down to 0, not to -10); every episode
     # starts again from the reset's 100
     raw = stored / 0.5 + 0.25 * np.array([20.0, 0.0, 90.0])
