@@ -155,7 +155,9 @@ def compose(overrides: typing.Sequence[str] = ()):
 # DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
 BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
 
-HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", "kill_reward", "damage_penalty", "id", "kwargs")  # the trainer's, not the engine's
+# The reward shaping terms (their fields in env), each with the ViZDoom variable it reads.
+SHAPING_FIELDS = {"kill_reward": "kill count", "damage_penalty": "health"}
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", *SHAPING_FIELDS, "id", "kwargs")  # the trainer's, not the engine's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
@@ -217,10 +219,9 @@ def validate(cfg: Config) -> None:
                          f"buffer needs >= frame_stack + 2 = {cfg.env.frame_stack + 2} slots")
     if not (math.isfinite(cfg.env.reward_scale) and cfg.env.reward_scale > 0):
         raise ValueError(f"env.reward_scale={cfg.env.reward_scale}; it must be a positive finite number")
-    if not (math.isfinite(cfg.env.kill_reward) and cfg.env.kill_reward >= 0):
-        raise ValueError(f"env.kill_reward={cfg.env.kill_reward}; it must be a finite number >= 0")
-    if not (math.isfinite(cfg.env.damage_penalty) and cfg.env.damage_penalty >= 0):
-        raise ValueError(f"env.damage_penalty={cfg.env.damage_penalty}; it must be a finite number >= 0")
+    for name in SHAPING_FIELDS:
+        if not (math.isfinite(cfg.env[name]) and cfg.env[name] >= 0):
+            raise ValueError(f"env.{name}={cfg.env[name]}; it must be a finite number >= 0")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
     to_agent_config(cfg.agent).validate()
@@ -237,12 +238,10 @@ def validate(cfg: Config) -> None:
         from dacan_jax.envs.gymnasium_env import check_registered
 
         check_registered(cfg.env.id)
-        if cfg.env.kill_reward:
-            raise ValueError(f"env.kill_reward={cfg.env.kill_reward} needs ViZDoom's kill count; env.id={cfg.env.id!r} "
-                             f"has none (use env.kill_reward=0)")
-        if cfg.env.damage_penalty:
-            raise ValueError(f"env.damage_penalty={cfg.env.damage_penalty} needs ViZDoom's health; env.id={cfg.env.id!r} "
-                             f"has none (use env.damage_penalty=0)")
+        for name, variable in SHAPING_FIELDS.items():
+            if cfg.env[name]:
+                raise ValueError(f"env.{name}={cfg.env[name]} needs ViZDoom's {variable}; env.id={cfg.env.id!r} "
+                                 f"has none (use env.{name}=0)")
         if cfg.agent.name not in GYMNASIUM_AGENTS:
             raise ValueError(f"agent={cfg.agent.name} maps its actions onto ViZDoom's buttons and cannot train on "
                              f"env.id={cfg.env.id!r}; valid there: {', '.join(GYMNASIUM_AGENTS)}")
