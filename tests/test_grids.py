@@ -1,6 +1,6 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
-deadly_corridor_combined.sh): a bad lane
-is one line and exit 2 before any folder is made, and a run with a summary is skipped without starting Python."""
+deadly_corridor_combined.sh): a bad lane is one line and exit 2 before any folder is made, and a run with a summary
+is skipped without starting Python."""
 
 import os
 import subprocess

@@ -10,21 +10,25 @@ from dacan_jax.replay import ReplayBuffer
 from dacan_jax.seeding import SeedStreams
 
 
-class KillingProbe(HybridProbeEnv):
-    """The delayed probe (3 steps an episode) with a ViZDoom-like cumulative kill count in ``info``: 0, 1 and 3
-    kills after its steps, and a living reward of 0.25 a step beside the probe's own."""
+class VariableProbe(HybridProbeEnv):
+    """The delayed probe (3 steps an episode) with one ViZDoom-like game variable in ``info``: ``at_reset`` after each
+    reset (left out where None), ``after_steps[t]`` after its step t, and ``living`` more reward a step beside the
+    probe's own."""
 
-    KILLS = (0.0, 1.0, 3.0)
+    def __init__(self, variable: str, after_steps: tuple, at_reset: float | None = None, living: float = 0.0):
+        super().__init__(num_discrete=2, num_continuous=1, delay=2)
+        self.variable, self.after_steps, self.at_reset, self.living = variable, after_steps, at_reset, living
 
     def reset(self, *, seed=None, options=None):
         self._t = 0
-        return super().reset(seed=seed, options=options)
+        obs, info = super().reset(seed=seed, options=options)
+        return obs, info if self.at_reset is None else dict(info, **{self.variable: self.at_reset})
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        info = dict(info, kills=self.KILLS[self._t])
+        info = dict(info, **{self.variable: self.after_steps[self._t]})
         self._t += 1
-        return obs, reward + 0.25, terminated, truncated, info
+        return obs, reward + self.living, terminated, truncated, info
 
 
 def run_three_episodes(env, **shaping):
@@ -41,7 +45,8 @@ def run_three_episodes(env, **shaping):
 
 
 def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
-    result, stored = run_three_episodes(KillingProbe(num_discrete=2, num_continuous=1, delay=2), kill_reward=10.0)
+    # a cumulative kill count of 0, 1 and 3 after the steps, and a living reward of 0.25 a step
+    result, stored = run_three_episodes(VariableProbe("kills", (0.0, 1.0, 3.0), living=0.25), kill_reward=10.0)
     # each episode's kills 0 -> 1 -> 3 add 0, 10 and 20 before the scale; the raw return has none of it
     raw = stored / 0.5 - np.array([0.0, 10.0, 20.0])
     np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
@@ -49,26 +54,10 @@ def test_kill_reward_shapes_the_stored_reward_and_not_the_reported_return():
     assert all(0.25 * 3 <= r <= 0.25 * 3 + 1 for r in result.episode_returns)
 
 
-class WoundedProbe(HybridProbeEnv):
-    """The delayed probe (3 steps an episode) with a ViZDoom-like health in ``info``: 100 at the reset, then 80, 90
-    (a pickup) and -10 (dead: the engine reports health below 0) after its steps."""
-
-    HEALTH = (80.0, 90.0, -10.0)
-
-    def reset(self, *, seed=None, options=None):
-        self._t = 0
-        obs, info = super().reset(seed=seed, options=options)
-        return obs, dict(info, health=100.0)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = super().step(action)
-        info = dict(info, health=self.HEALTH[self._t])
-        self._t += 1
-        return obs, reward, terminated, truncated, info
-
-
 def test_damage_penalty_takes_health_lost_from_the_stored_reward_and_not_the_reported_return():
-    result, stored = run_three_episodes(WoundedProbe(num_discrete=2, num_continuous=1, delay=2), damage_penalty=0.25)
+    # health 100 at the reset, then 80, 90 (a pickup) and -10 (dead: the engine reports health below 0)
+    result, stored = run_three_episodes(VariableProbe("health", (80.0, 90.0, -10.0), at_reset=100.0),
+                                        damage_penalty=0.25)
     # each episode loses 20 (100 -> 80), gains 10 (unpaid) and loses 90 (down to 0, not to -10); every episode
     # starts again from the reset's 100
     raw = stored / 0.5 + 0.25 * np.array([20.0, 0.0, 90.0])
