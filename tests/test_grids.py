@@ -1,9 +1,12 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
 deadly_corridor_combined.sh): a bad lane is one line and exit 2 before any folder is made, and a run with a summary
-is skipped without starting Python."""
+is skipped without starting Python; and corridor.py, which reads where a run's Deadly Corridor episodes end."""
 
+import csv
+import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -42,3 +45,25 @@ def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
     assert calls == [f"-m dacan_jax.train experiment=probe seed=1 train.total_steps=10 "
                      f"hydra.run.dir={tmp_path / 'runs'}/next_seed1"]
     assert (tmp_path / "runs").is_dir()
+
+
+def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp_path):
+    """corridor.py --last 4: of the last four episode rows (the first, a train row and the earlier episode are
+    not read), two died, one reached the vest (return > 1,500), and they ended at x = 150, 450, 450 and 1,250; one
+    of the three greedy episodes reached the vest."""
+    fields = ["kind", "step", "return", "kills", "length", "health", "position_x"]
+    rows = [["episode", 10, 2400, 6, 90, 50, 1300],  # before the last four: not read
+            ["train", 20, "", "", "", "", ""],
+            ["episode", 30, 50, 0, 10, 0, 150], ["episode", 40, 350, 2, 30, -5, 450],
+            ["episode", 50, 450, 1, 40, 20, 450], ["episode", 60, 1900, 5, 80, 30, 1250]]
+    with open(tmp_path / "metrics.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(fields)
+        writer.writerows(rows)
+    per_episode = [{"return": r, "length": 30, "kills": 2.0} for r in (100.0, 400.0, 2200.0)]
+    (tmp_path / "evaluation.json").write_text(json.dumps({"per_episode": per_episode}))
+    out = subprocess.run([sys.executable, str(EXPERIMENTS / "corridor.py"), "--last", "4", str(tmp_path)],
+                         capture_output=True, text=True, check=True)
+    row = out.stdout.strip().splitlines()[-1]
+    assert row == (f"| {tmp_path.name} | 4 | 50.0% | 40.0 | 2.00 | 400 | 25.0% | 0:25% 400:50% 1200:25% "
+                   f"| 900.00 | 400 | 1 of 3 |")
