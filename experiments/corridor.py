@@ -54,8 +54,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.last < 1:
         parser.error(f"--last must be at least 1, got {args.last}")
-    print(f"| run | training episodes (last) | deaths | length | kills | median return | reach the vest | "
-          f"where they end (position_x bin: share) | greedy mean | greedy median | greedy at the vest |")
+    print("| run | training episodes (last) | deaths | length | kills | median return | reach the vest | "
+          "where they end (position_x bin: share) | greedy mean | greedy median | greedy at the vest |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for folder in args.folders:
         print(f"| {folder.name} | {training_row(folder, args.last)} | {greedy_row(folder)} |")

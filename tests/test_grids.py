@@ -48,8 +48,8 @@ def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
 
 
 def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp_path):
-    """corridor.py --last 4: of the last four episode rows (the first, a train row and the earlier episode are
-    not read), two died, one reached the vest (return > 1,500), and they ended at x = 150, 450, 450 and 1,250; one
+    """corridor.py --last 4: of the last four episode rows (the train row and the first episode are not read),
+    two died, one reached the vest (return > 1,500), and they ended at x = 150, 450, 450 and 1,250; one
     of the three greedy episodes reached the vest."""
     fields = ["kind", "step", "return", "kills", "length", "health", "position_x"]
     rows = [["episode", 10, 2400, 6, 90, 50, 1300],  # before the last four: not read
