@@ -419,9 +419,14 @@ def main(signals=None) -> int:
                     grid_stop.clear()  # a rerun resumes the grid
             else:
                 cfg = check_composition(argv)
+                resuming = any(a.startswith("resume=") for a in argv)
+                if not resuming:  # a bad value is refused before Hydra makes the run's directory
+                    try:
+                        config_lib.validate(cfg)
+                    except ValueError as error:
+                        raise UsageError(str(error)) from None
                 run_dir = given_run_dir(argv)
                 if run_dir is not None:  # before Hydra writes its files into it
-                    resuming = any(a.startswith("resume=") for a in argv)
                     if resuming:
                         from omegaconf import OmegaConf
 

@@ -267,6 +267,7 @@ def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert lines == [f"error: {message}"] or (len(lines) == 1 and message in lines[0]), result.stderr[-1500:]
+    assert not (tmp_path / "run").exists()  # refused before the run's directory is made
 
 
 def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resume_goes_on(tmp_path):
@@ -419,9 +420,12 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     (["env.kill_reward=nan"], "env.kill_reward=nan"),
     (["env.damage_penalty=-0.5"], "env.damage_penalty=-0.5; it must be a finite number >= 0"),
 ])
-def test_bad_learning_options_are_one_line(args, message):
-    result = run_train("experiment=defend_the_center", *args, timeout=120)
+def test_bad_learning_options_are_one_line(tmp_path, args, message):
+    """In Hydra's own timestamped directory (none given): a refused run leaves no directory behind."""
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.train", "experiment=defend_the_center", *args],
+                            capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert result.returncode == 2 and message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_an_offline_wandb_run_writes_its_files_and_resuming_reuses_its_id(tmp_path, monkeypatch):
