@@ -1,6 +1,7 @@
 """One persistent XLA compilation cache for the whole test session, shared by its pytest-xdist workers and
 the CLI subprocesses (all inherit the environment of the process that made it): the suite compiles the same
-tiny agents in many processes, and a cache hit halves a tiny training run's wall time on 2 cores. Set before any test module imports jax.
+tiny agents in many processes, and a cache hit halves a tiny training run's wall time on 2 cores. Set before
+any test module imports jax.
 
 This process also asks for the second CPU device that ``train.overlap`` acts on, as the trainer does
 (``dacan_jax.loop.request_acting_device``): JAX grants it only before its backends start. Everything
