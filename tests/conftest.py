@@ -28,11 +28,13 @@ request_acting_device()
 
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist (pyproject's addopts: ``-n auto --dist loadgroup``) each group below runs on one
-    worker: the tests that share a module-scoped training run build it once, and the Ray grids, which
-    find a cluster through /tmp/ray, never run beside each other. Other tests go to any free worker."""
+    worker: the tests that share a module-scoped training run build it once (one group per parameter of a
+    parametrized fixture), and the Ray grids (a test named ``*_ray_*``), which find a cluster through
+    /tmp/ray, never run beside each other. Other tests go to any free worker."""
     for item in items:
         fixtures = getattr(item, "fixturenames", ())
-        group = "ray" if item.path.name == "test_multirun.py" else next(
+        group = "ray" if item.path.name == "test_multirun.py" and "_ray_" in item.name else next(
             (name for name in ("tiny_run", "finished_run") if name in fixtures), None)
         if group is not None:
-            item.add_marker(pytest.mark.xdist_group(group))
+            param = getattr(item, "callspec", None) and item.callspec.params.get(group)
+            item.add_marker(pytest.mark.xdist_group(f"{group}-{param}" if param else group))
