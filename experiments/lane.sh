@@ -15,13 +15,14 @@ grid() {
 # `run NAME OVERRIDES...` trains one run into $RUNS/NAME with
 # `python -m dacan_jax.train $EXPERIMENT OVERRIDES... $BUDGET...`, evaluates it greedily for $EVAL_EPISODES episodes
 # and summarises it into $RESULTS/NAME/ (experiments/summarise.py). A run whose results folder holds a summary.json
-# is skipped, and one with a checkpoint in $RUNS resumes from it, so rerunning a lane goes on where it stopped.
+# is skipped, and one with a checkpoint in $RUNS resumes from it to $BUDGET, so rerunning a lane goes on where it
+# stopped, and a run made with a smaller budget (in a folder that $RUNS names) goes on to this one.
 run() {
   local name=$1; shift
   local dir=$RUNS/$name
   if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
   if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
-    python -m dacan_jax.train "resume=$dir" || return
+    python -m dacan_jax.train "resume=$dir" "${BUDGET[@]}" || return
   else
     python -m dacan_jax.train "experiment=$EXPERIMENT" "$@" "${BUDGET[@]}" "hydra.run.dir=$dir" || return
   fi

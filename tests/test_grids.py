@@ -1,6 +1,7 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
-deadly_corridor_combined.sh): a bad lane is one line and exit 2 before any folder is made, and a run with a summary
-is skipped without starting Python; and corridor.py, which reads where a run's Deadly Corridor episodes end."""
+deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made, a
+run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget; and
+corridor.py, which reads where a run's Deadly Corridor episodes end."""
 
 import csv
 import json
@@ -12,7 +13,8 @@ from pathlib import Path
 import pytest
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
-GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "deadly_corridor_combined.sh"]
+GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "deadly_corridor_combined.sh",
+         "deadly_corridor_200k.sh"]
 
 
 @pytest.mark.parametrize("script", GRIDS)
@@ -45,6 +47,23 @@ def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
     assert calls == [f"-m dacan_jax.train experiment=probe seed=1 train.total_steps=10 "
                      f"hydra.run.dir={tmp_path / 'runs'}/next_seed1"]
     assert (tmp_path / "runs").is_dir()
+
+
+def test_a_run_with_a_checkpoint_resumes_to_the_lanes_budget(tmp_path):
+    """lane.sh's run: a run folder with a checkpoint goes on from it, to the lane's budget (a run made with a smaller
+    one, such as the ablation's 100,000 steps, goes on to 200,000)."""
+    (tmp_path / "runs" / "half_seed0" / "checkpoints" / "100").mkdir(parents=True)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
+    (bin_dir / "python").chmod(0o755)
+    script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=(train.total_steps=200); '
+              f'grid probe_grid A; run half_seed0 seed=0')
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
+           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+    subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert (tmp_path / "calls").read_text().splitlines() == [
+        f"-m dacan_jax.train resume={tmp_path / 'runs'}/half_seed0 train.total_steps=200"]
 
 
 def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp_path):
