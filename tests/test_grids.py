@@ -28,22 +28,29 @@ def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
     assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
 
 
+def run_lane(tmp_path, budget, runs):
+    """``runs`` (lane.sh's ``run`` lines) in lane A of a probe grid, with a ``python`` that records its arguments and
+    fails, so that nothing trains; returns the shell's output and the recorded calls."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
+    (bin_dir / "python").chmod(0o755)
+    script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=({budget}); '
+              f'grid probe_grid A; {runs}')
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
+           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
+    calls = tmp_path / "calls"
+    return out, calls.read_text().splitlines() if calls.exists() else []
+
+
 def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
     """lane.sh's run: a finished run (its summary.json) is skipped without starting Python; the next one starts."""
     (tmp_path / "results" / "done_seed0").mkdir(parents=True)
     (tmp_path / "results" / "done_seed0" / "summary.json").write_text("{}")
-    bin_dir = tmp_path / "bin"  # a `python` that records its arguments and fails, so that nothing trains
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
-    (bin_dir / "python").chmod(0o755)
-    script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=(train.total_steps=10); '
-              f'grid probe_grid A; run done_seed0 seed=0; run next_seed1 seed=1; echo "rc=$?"')
-    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
-           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
-    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
+    out, calls = run_lane(tmp_path, "train.total_steps=10", 'run done_seed0 seed=0; run next_seed1 seed=1; echo "rc=$?"')
     assert f"skipping done_seed0: {tmp_path / 'results'}/done_seed0/summary.json exists" in out.stdout
     assert out.stdout.strip().endswith("rc=1")  # the failed training is the run's status; evaluate never ran
-    calls = (tmp_path / "calls").read_text().splitlines()
     assert calls == [f"-m dacan_jax.train experiment=probe seed=1 train.total_steps=10 "
                      f"hydra.run.dir={tmp_path / 'runs'}/next_seed1"]
     assert (tmp_path / "runs").is_dir()
@@ -53,17 +60,8 @@ def test_a_run_with_a_checkpoint_resumes_to_the_lanes_budget(tmp_path):
     """lane.sh's run: a run folder with a checkpoint goes on from it, to the lane's budget (a run made with a smaller
     one, such as the ablation's 100,000 steps, goes on to 200,000)."""
     (tmp_path / "runs" / "half_seed0" / "checkpoints" / "100").mkdir(parents=True)
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
-    (bin_dir / "python").chmod(0o755)
-    script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=(train.total_steps=200); '
-              f'grid probe_grid A; run half_seed0 seed=0')
-    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
-           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
-    subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
-    assert (tmp_path / "calls").read_text().splitlines() == [
-        f"-m dacan_jax.train resume={tmp_path / 'runs'}/half_seed0 train.total_steps=200"]
+    _, calls = run_lane(tmp_path, "train.total_steps=200", "run half_seed0 seed=0")
+    assert calls == [f"-m dacan_jax.train resume={tmp_path / 'runs'}/half_seed0 train.total_steps=200"]
 
 
 def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp_path):
