@@ -63,6 +63,11 @@ EnvConf = structured("EnvConf", DoomEnvConfig(), skip=("seed",), extra=(
     # ViZDoom only: this much is taken from the stored reward for each point of health lost (before reward_scale);
     # as kill_reward, the returns reported stay the scenario's own.
     ("damage_penalty", float, field(default=0.0)),
+    # ViZDoom only: a curriculum over Doom's skill levels in training. Stage k plays skill skill_curriculum[k] for
+    # skill_stage_steps agent steps (an episode takes the stage of the step it starts at), then training goes on at
+    # doom_skill (the scenario's own where null), the level that evaluate plays. Empty: no curriculum.
+    ("skill_curriculum", List[int], field(default_factory=list)),
+    ("skill_stage_steps", int, field(default=0)),
     # A gymnasium id to train on in place of the ViZDoom scenario (experiment=gymnasium), and gym.make's kwargs.
     ("id", Optional[str], field(default=None)),
     ("kwargs", Dict[str, Any], field(default_factory=dict)),
@@ -157,7 +162,8 @@ BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
 
 # The reward shaping terms (their fields in env), each with the ViZDoom variable it reads.
 SHAPING_FIELDS = {"kill_reward": "kill count", "damage_penalty": "health"}
-HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", *SHAPING_FIELDS, "id", "kwargs")  # the trainer's, not the engine's
+CURRICULUM_FIELDS = ("skill_curriculum", "skill_stage_steps")
+HOST_ONLY_ENV_FIELDS = ("num_envs", "reward_scale", *SHAPING_FIELDS, *CURRICULUM_FIELDS, "id", "kwargs")  # the trainer's
 
 
 def to_env_config(env: EnvConf, seed: int) -> DoomEnvConfig:
@@ -230,6 +236,7 @@ def validate(cfg: Config) -> None:
     if not is_gymnasium(cfg.env):  # the ViZDoom engine's options; a gymnasium run does not read them
         env_config = to_env_config(cfg.env, cfg.seed)
         env_config.validate()
+        check_skill_curriculum(cfg.env)
         if env_config.moves_continuously and cfg.agent.name in BUTTON_MAPPED_AGENTS:
             raise ValueError(f"agent={cfg.agent.name} maps its actions onto turns and buttons and cannot walk or strafe "
                              f"continuously (env.continuous_buttons={list(env_config.continuous_buttons)}); valid: "
@@ -242,9 +249,26 @@ def validate(cfg: Config) -> None:
             if cfg.env[name]:
                 raise ValueError(f"env.{name}={cfg.env[name]} needs ViZDoom's {variable}; env.id={cfg.env.id!r} "
                                  f"has none (use env.{name}=0)")
+        if cfg.env.skill_curriculum:
+            raise ValueError(f"env.skill_curriculum={list(cfg.env.skill_curriculum)} needs ViZDoom's skill levels; "
+                             f"env.id={cfg.env.id!r} has none (use env.skill_curriculum=[])")
         if cfg.agent.name not in GYMNASIUM_AGENTS:
             raise ValueError(f"agent={cfg.agent.name} maps its actions onto ViZDoom's buttons and cannot train on "
                              f"env.id={cfg.env.id!r}; valid there: {', '.join(GYMNASIUM_AGENTS)}")
         if cfg.env.num_envs != 1:
             raise ValueError(f"env.num_envs={cfg.env.num_envs}; a gymnasium environment runs one at a time (env.num_envs=1)")
 
+
+def check_skill_curriculum(env) -> None:
+    """``env.skill_curriculum`` and ``env.skill_stage_steps``: skills 1-5, and a positive stage length with them."""
+    from dacan_jax.envs.vizdoom_env import check_skill
+
+    skills, steps = list(env.skill_curriculum), env.skill_stage_steps
+    for skill in skills:
+        check_skill(f"env.skill_curriculum={skills}: skill", skill)
+    if skills and steps < 1:
+        raise ValueError(f"env.skill_stage_steps={steps}; with env.skill_curriculum={skills} it must be a positive "
+                         f"number of agent steps a stage")
+    if steps and not skills:
+        raise ValueError(f"env.skill_stage_steps={steps} without env.skill_curriculum; name the stages' skills "
+                         f"(env.skill_curriculum=[1,3]) or leave it at 0")

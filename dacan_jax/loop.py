@@ -44,6 +44,17 @@ class Schedule:
     total_episodes: int | None = None  # stop after this many finished episodes too (None: steps only)
     kill_reward: float = 0.0  # added to the stored (not the reported) reward per kill, from info["kills"]
     damage_penalty: float = 0.0  # taken from the stored reward per point of health lost, from info["health"]
+    # ViZDoom's skill level by stage of skill_stage_steps agent steps, then the environment's own (env.skill_curriculum)
+    skill_curriculum: tuple[int, ...] = ()
+    skill_stage_steps: int = 0
+
+    def skill_at(self, step: int) -> int | None:
+        """The skill an episode starting at ``step`` plays: its stage's, or None (the environment's own) after
+        the last stage or without a curriculum."""
+        if not self.skill_curriculum:
+            return None
+        stage = step // self.skill_stage_steps
+        return self.skill_curriculum[stage] if stage < len(self.skill_curriculum) else None
 
     def finished(self, position: "Position") -> bool:
         """Whether a run at ``position`` has used its budget: ``total_steps``, or ``total_episodes`` when set."""
@@ -248,9 +259,15 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     def new_noise(episode: int):
         return learner.init_noise(jax.random.fold_in(noise_key, episode))
 
+    def reset(i: int, episode: int, step: int):
+        env = envs.envs[i]
+        if schedule.skill_curriculum:
+            env.set_doom_skill(schedule.skill_at(step))
+        return env.reset(seed=streams.episode_seed(episode))
+
     obs, noise, health_before = [], [], []  # health_before: each episode's health at its last step (damage_penalty)
-    for i, env in enumerate(envs.envs):
-        first_obs, first_info = env.reset(seed=streams.episode_seed(position.episodes + i))
+    for i in range(n):
+        first_obs, first_info = reset(i, position.episodes + i, position.step)
         obs.append(first_obs)
         health_before.append(first_info.get("health"))
         noise.append(new_noise(position.episodes + i))
@@ -320,7 +337,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                 if callbacks.on_episode is not None:
                     callbacks.on_episode(EpisodeEnd(step, position.episodes, i, episode_return[i], episode_length[i], info))
                 try:
-                    obs[i], reset_info = envs.envs[i].reset(seed=streams.episode_seed(next_episode))
+                    obs[i], reset_info = reset(i, next_episode, step)
                     health_before[i] = reset_info.get("health")
                 except EngineFailure as error:
                     result.failure = f"{error}; stopped at step {step}"

@@ -22,6 +22,7 @@ CSV_FIELDS = (
     "ammo", "health", "td_target_mean", "continuous_abs_mean", "continuous_saturated_frac", "q_overestimation",
     "observed_return_mean", "engine_restarts", "skipped_updates",
     "position_x", "position_y",  # ViZDoom: where the player was when the episode ended (map units)
+    "doom_skill",  # ViZDoom: the skill level the episode played (env.skill_curriculum)
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",

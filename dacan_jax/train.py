@@ -276,6 +276,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
                         log_every_updates=int(cfg.train.log_every_updates),
                         checkpoint_every=int(cfg.checkpoint.every_steps), reward_scale=float(cfg.env.reward_scale),
                         kill_reward=float(cfg.env.kill_reward), damage_penalty=float(cfg.env.damage_penalty),
+                        skill_curriculum=tuple(int(k) for k in cfg.env.get("skill_curriculum", ())),
+                        skill_stage_steps=int(cfg.env.get("skill_stage_steps", 0)),
                         total_episodes=None if cfg.train.total_episodes is None else int(cfg.train.total_episodes))
     diagnostics = Diagnostics(agent, [buffer] if len(envs) == 1 else buffer.buffers,
                               float(getattr(agent.config, "gamma", 0.99)), streams.diagnostics_seed())
@@ -322,7 +324,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         log.write(kind="episode", step=end.step, wall_time=wall(), episode=end.episode,
                   **{"return": end.episode_return}, kills=info.get("kills"), length=end.length,
                   ammo=info.get("ammo"), health=info.get("health"), engine_restarts=engine_restarts(),
-                  position_x=info.get("position_x"), position_y=info.get("position_y"))
+                  position_x=info.get("position_x"), position_y=info.get("position_y"),
+                  doom_skill=getattr(envs.envs[end.env_index], "doom_skill", None))
         diagnostics.on_episode_end(end.env_index)
         recent_returns.append(end.episode_return)
         if "kills" in info:

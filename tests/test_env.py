@@ -184,6 +184,42 @@ def test_bad_config_fails_before_any_engine_starts():
     assert {"deadly_corridor", "defend_the_center", "basic"} <= set(available_scenarios())
 
 
+def walk_and_shoot_episode(env, seed):
+    """One episode of Deadly Corridor's WalkAndShoot straight ahead: (return, length)."""
+    env.reset(seed=seed)
+    total, length = 0.0, 0
+    while True:
+        _, reward, terminated, truncated, _ = env.step((2, np.zeros(1, np.float32)))
+        total, length = total + reward, length + 1
+        if terminated or truncated:
+            return round(total, 3), length
+
+
+def test_doom_skill_plays_from_the_next_reset_on_a_new_engine(make_env):
+    """Deadly Corridor's .cfg plays skill 5 (Nightmare); at skill 1 the same seed and actions get further before
+    the monsters kill the player. set_doom_skill takes effect at the next reset, on a new engine (the engine's own
+    set_doom_skill on a running game plays skill 1 whatever the level), and plays what a fresh engine at that skill
+    plays; None goes back to the config's."""
+    from dacan_jax.envs.vizdoom_env import scenario_skill
+
+    assert scenario_skill("deadly_corridor") == 5 and scenario_skill("defend_the_center") == 3
+    nightmare, easy = make_env(scenario="deadly_corridor"), make_env(scenario="deadly_corridor", doom_skill=1)
+    assert (nightmare.doom_skill, easy.doom_skill) == (5, 1)
+    at_5, at_1 = walk_and_shoot_episode(nightmare, 0), walk_and_shoot_episode(easy, 0)
+    assert at_1[1] > at_5[1] and at_1[0] > at_5[0]
+    engines = len(engine_processes())
+    nightmare.set_doom_skill(1)
+    assert nightmare.doom_skill == 1
+    assert walk_and_shoot_episode(nightmare, 0) == at_1
+    nightmare.set_doom_skill(None)
+    assert walk_and_shoot_episode(nightmare, 0) == at_5
+    assert nightmare.engine_restarts == 0 and len(engine_processes()) == engines  # the old engine ended
+    with pytest.raises(ValueError, match=r"doom_skill=0; valid: 1, 2, 3, 4, 5"):
+        nightmare.set_doom_skill(0)
+    with pytest.raises(ValueError, match=r"doom_skill=6; valid: 1, 2, 3, 4, 5"):
+        DoomEnvConfig(scenario="deadly_corridor", doom_skill=6).validate()
+
+
 def test_close_and_garbage_collection_end_the_engine_process():
     before = len(engine_processes())
     env = HybridDoomEnv(DoomEnvConfig(scenario="basic"))

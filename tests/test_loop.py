@@ -63,3 +63,32 @@ def test_damage_penalty_takes_health_lost_from_the_stored_reward_and_not_the_rep
     raw = stored / 0.5 + 0.25 * np.array([20.0, 0.0, 90.0])
     np.testing.assert_allclose(raw.sum(axis=1), result.episode_returns, atol=1e-5)
     np.testing.assert_allclose(raw[:, :2], 0.0, atol=1e-6)  # the probe pays only at an episode's last step
+
+
+class SkillProbe(HybridProbeEnv):
+    """The delayed probe (3 steps an episode) that records the skill it is set to before each reset."""
+
+    def __init__(self):
+        super().__init__(num_discrete=2, num_continuous=1, delay=2)
+        self.doom_skill, self.played = 5, []
+
+    def set_doom_skill(self, skill):
+        self.doom_skill = 5 if skill is None else skill
+
+    def reset(self, *, seed=None, options=None):
+        self.played.append(self.doom_skill)
+        return super().reset(seed=seed, options=options)
+
+
+def test_a_skill_curriculum_sets_each_episode_the_skill_of_the_stage_it_starts_in():
+    schedule = Schedule(total_steps=9, learning_starts=100, train_freq=1, batch_size=4, skill_curriculum=(1, 3),
+                        skill_stage_steps=4)
+    assert [schedule.skill_at(s) for s in (0, 3, 4, 7, 8, 100)] == [1, 1, 3, 3, None, None]
+    assert Schedule(total_steps=9, learning_starts=1, train_freq=1, batch_size=4).skill_at(0) is None
+    env = SkillProbe()
+    agent = make("dacan", spec_from_env(env), DacanConfig.paper_critic(torso_features=16, actor_to_critic=16))
+    result = run_loop(SingleEnv(env), agent, Learner(agent, agent.init(jax.random.key(0))),
+                      ReplayBuffer(64, env.observation_space.shape[:2], 1, 1), SeedStreams(0), schedule)
+    assert result.episode_lengths == [3, 3, 3]
+    # episodes start at steps 0, 3 and 6 (stages 0, 0, 1); the reset after the budget's last step is at step 9
+    assert env.played == [1, 1, 3, 5]

@@ -390,14 +390,17 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
                        "agent.n_step=3", "agent.critic_trunk=16", "agent.actor_to_critic=64", "agent.critic_heads=2",
                        "agent.augmentation=shift", "agent.noise_decay_updates=100", "env.render_hud=true",
                        "env.reward_scale=0.01", "env.kill_reward=5", "env.damage_penalty=0.5",
-                       f"hydra.run.dir={run_dir}")
+                       "env.skill_curriculum=[1,2]", "env.skill_stage_steps=100", f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
     rows = read_rows(run_dir)
     episodes = [r for r in rows if r["kind"] == "episode"]
     train_rows = [r for r in rows if r["kind"] == "train"]
     assert episodes and train_rows
     for r in episodes:
-        assert 0 <= float(r["ammo"]) <= 26 and float(r["health"]) <= 100
+        start = int(r["step"]) - int(r["length"])  # each episode plays its starting stage's skill, then the scenario's 3
+        assert int(r["doom_skill"]) == (1 if start < 100 else 2 if start < 200 else 3)
+        # the scenario's 26 bullets; Doom's easiest skill gives more
+        assert 0 <= float(r["ammo"]) <= (26 if int(r["doom_skill"]) > 1 else 60) and float(r["health"]) <= 100
         if float(r["health"]) <= 0:  # died: the raw return is kills - 1, not a hundredth of it
             assert float(r["return"]) == float(r["kills"]) - 1
     for r in train_rows:
@@ -409,6 +412,7 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     config = (run_dir / ".hydra" / "config.yaml").read_text()
     assert "n_step: 3" in config and "render_hud: true" in config and "reward_scale: 0.01" in config
     assert "kill_reward: 5.0" in config and "damage_penalty: 0.5" in config
+    assert "skill_curriculum:\n  - 1\n  - 2" in config and "skill_stage_steps: 100" in config
 
 
 @pytest.mark.parametrize("args, message", [
@@ -419,6 +423,9 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     (["env.kill_reward=-1"], "env.kill_reward=-1.0; it must be a finite number >= 0"),
     (["env.kill_reward=nan"], "env.kill_reward=nan"),
     (["env.damage_penalty=-0.5"], "env.damage_penalty=-0.5; it must be a finite number >= 0"),
+    (["env.doom_skill=0"], "doom_skill=0; valid: 1, 2, 3, 4, 5"),
+    (["env.skill_curriculum=[1,6]", "env.skill_stage_steps=10"], "env.skill_curriculum=[1, 6]: skill=6; valid: 1, 2"),
+    (["env.skill_curriculum=[1,3]"], "env.skill_stage_steps=0; with env.skill_curriculum=[1, 3] it must be a positive"),
 ])
 def test_bad_learning_options_are_one_line(tmp_path, args, message):
     """In Hydra's own timestamped directory (none given): a refused run leaves no directory behind."""

@@ -47,6 +47,22 @@ CONTINUOUS_BUTTON_MAXIMA = {
 CONTINUOUS_BUTTONS = ("TURN_LEFT_RIGHT_DELTA", "LOOK_UP_DOWN_DELTA")
 MOVEMENT_BUTTONS = ("MOVE_FORWARD_BACKWARD_DELTA", "MOVE_LEFT_RIGHT_DELTA")
 
+# Doom's difficulty levels (ViZDoom's doom_skill: 1 "I'm too young to die" .. 5 "Nightmare!"), and the engine's
+# level where a scenario's .cfg names none.
+DOOM_SKILLS = (1, 2, 3, 4, 5)
+ENGINE_DEFAULT_SKILL = 3
+
+
+def scenario_skill(scenario: str) -> int:
+    """The ``doom_skill`` of a shipped scenario's .cfg (Deadly Corridor: 5, Defend The Center: 3)."""
+    with open(os.path.join(vzd.scenarios_path, scenario + ".cfg")) as f:
+        for line in f:
+            key, sep, value = line.split("#")[0].partition("=")
+            if sep and key.strip().replace("_", "").lower() == "doomskill":
+                return int(value.strip())
+    return ENGINE_DEFAULT_SKILL
+
+
 # Game variables reported in ``info`` (and ANGLE / PITCH, for tests and analysis).
 INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
 POSE_VARIABLES = ("ANGLE", "PITCH", "POSITION_X", "POSITION_Y")
@@ -99,6 +115,8 @@ class DoomEnvConfig:
     render_hud: bool = False
     # RGB frames (3 channels each, stacked as frame-major channels: obs[..., 3 s + c]); the paper's: grey.
     rgb: bool = False
+    # The difficulty played, 1-5 (DOOM_SKILLS); None keeps the scenario's own (scenario_skill), as the paper.
+    doom_skill: int | None = None
 
     @property
     def channels(self) -> int:
@@ -182,6 +200,21 @@ class DoomEnvConfig:
             raise ValueError(f"turn_combine={self.turn_combine!r}; valid: union, product")
         if self.episode_timeout is not None and self.episode_timeout < 1:
             raise ValueError(f"episode_timeout={self.episode_timeout!r}; it must be a positive number of tics or None")
+        if self.doom_skill is not None:
+            check_skill("doom_skill", self.doom_skill)
+
+    def resolved_doom_skill(self) -> int:
+        """The difficulty played: ``doom_skill``, or the scenario's own."""
+        return self.scenario_skill() if self.doom_skill is None else int(self.doom_skill)
+
+    def scenario_skill(self) -> int:
+        return scenario_skill(self.scenario)
+
+
+def check_skill(name: str, value) -> None:
+    """Raise ``ValueError`` naming ``name=value`` unless it is one of Doom's skills."""
+    if isinstance(value, bool) or value not in DOOM_SKILLS:
+        raise ValueError(f"{name}={value!r}; valid: {', '.join(map(str, DOOM_SKILLS))} (Doom's skill levels)")
 
 
 def doom_spec(config: DoomEnvConfig):
@@ -247,6 +280,9 @@ class HybridDoomEnv(gym.Env):
 
         self._variables = [getattr(vzd.GameVariable, v) for v in (*INFO_VARIABLES.values(), *POSE_VARIABLES)]
         self.engine_restarts = 0  # engines that exited or crashed and were replaced
+        # The difficulty the engine plays now; set_doom_skill changes it from the next reset on.
+        self.doom_skill = config.resolved_doom_skill()
+        self._skill_pending = False
         self._consecutive_restarts = 0
         self.engine_pids: set[int] = set()
         self.game = self._make_game()
@@ -287,6 +323,10 @@ class HybridDoomEnv(gym.Env):
         game.set_available_game_variables(self._variables)
         if cfg.episode_timeout is not None:
             game.set_episode_timeout(cfg.episode_timeout)
+        if self.doom_skill != cfg.scenario_skill():
+            # Before init only: the engine (1.2) plays skill 1 after a set_doom_skill on a running game,
+            # whatever the level asked (tests/test_env.py), so set_doom_skill starts a new engine.
+            game.set_doom_skill(self.doom_skill)
         if cfg.seed is not None:
             game.set_seed(int(cfg.seed) % (2**31))
         known = faults.child_pids("vizdoom")
@@ -306,6 +346,10 @@ class HybridDoomEnv(gym.Env):
         if self._consecutive_restarts > MAX_CONSECUTIVE_RESTARTS:
             raise EngineFailure(f"the ViZDoom engine failed {self._consecutive_restarts} times in a row "
                                 f"(last: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})")
+        self._new_engine()
+
+    def _new_engine(self) -> None:
+        """End this engine and start another on the same config (and ``doom_skill``)."""
         try:
             self.game.close()
         except Exception:  # the engine is gone already
@@ -314,10 +358,22 @@ class HybridDoomEnv(gym.Env):
         self.game = self._make_game()
         self._finalizer = weakref.finalize(self, self.game.close)
 
+    def set_doom_skill(self, skill: int | None) -> None:
+        """Play ``skill`` (1-5; None: the config's) from the next ``reset`` on, on a new engine where it changes
+        (a curriculum: ``env.skill_curriculum``). It is not counted in ``engine_restarts``."""
+        skill = self.config.resolved_doom_skill() if skill is None else skill
+        check_skill("doom_skill", skill)
+        if skill != self.doom_skill:
+            self.doom_skill = int(skill)
+            self._skill_pending = True
+
     # -- gymnasium API -------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        if self._skill_pending:
+            self._skill_pending = False
+            self._new_engine()
         while True:  # _restart_engine gives up, raising, after MAX_CONSECUTIVE_RESTARTS
             try:
                 if seed is not None:
@@ -459,6 +515,13 @@ class DiscretisedTurnEnv(gym.Env):
         continuous = np.zeros(self.env.num_continuous, dtype=np.float32)
         continuous[0] = degrees / self.env.config.max_turn_degrees
         return discrete, continuous
+
+    @property
+    def doom_skill(self) -> int:
+        return self.env.doom_skill
+
+    def set_doom_skill(self, skill: int | None) -> None:
+        self.env.set_doom_skill(skill)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         return self.env.reset(seed=seed, options=options)
