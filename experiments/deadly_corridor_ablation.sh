@@ -30,3 +30,5 @@ run "n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
 run "entropy_0.03_seed$seed" agent=dacan agent.entropy_coef=0.03 "seed=$seed"
 run "frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
 run "damage_penalty_1_seed$seed" agent=dacan env.damage_penalty=1 "seed=$seed"  # -1 a point of health lost
+# Doom's skill 1, then 3, for 25,000 steps each, then the scenario's own 5 (Nightmare), which evaluate plays
+run "skill_curriculum_seed$seed" agent=dacan "env.skill_curriculum=[1,3]" env.skill_stage_steps=25000 "seed=$seed"
