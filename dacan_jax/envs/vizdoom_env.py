@@ -324,8 +324,8 @@ class HybridDoomEnv(gym.Env):
         if cfg.episode_timeout is not None:
             game.set_episode_timeout(cfg.episode_timeout)
         if self.doom_skill != cfg.scenario_skill():
-            # Before init only: ViZDoom (1.3) plays skill 1 after a set_doom_skill on a running game,
-            # whatever the level asked (tests/test_env.py), so set_doom_skill starts a new engine.
+            # Before init only: on a running game ViZDoom (1.3) plays skill 1 after set_doom_skill, whatever
+            # the level asked, so set_doom_skill starts a new engine, which plays the level (tests/test_env.py).
             game.set_doom_skill(self.doom_skill)
         if cfg.seed is not None:
             game.set_seed(int(cfg.seed) % (2**31))
