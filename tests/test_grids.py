@@ -1,7 +1,8 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
 deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made, a
-run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget; and
-corridor.py, which reads where a run's Deadly Corridor episodes end."""
+run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget;
+corridor.py, which reads where a run's Deadly Corridor episodes end; and constant_policy.py, the floor of a policy that
+learns nothing."""
 
 import csv
 import json
@@ -84,3 +85,21 @@ def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp
     row = out.stdout.strip().splitlines()[-1]
     assert row == (f"| {tmp_path.name} | 4 | 50.0% | 40.0 | 2.00 | 400 | 25.0% | 0:25% 400:50% 1200:25% "
                    f"| 900.00 | 400 | 1 of 3 |")
+
+
+def test_constant_policy_plays_each_skill_on_the_real_engine():
+    """Walking straight ahead on Deadly Corridor: on Doom's easiest skill the player gets further along the
+    corridor, on the same engine seeds, than on the scenario's Nightmare; an action the scenario lacks is refused."""
+    script = str(EXPERIMENTS / "constant_policy.py")
+    out = subprocess.run([sys.executable, script, "--action", "Walk", "--skills", "1", "5", "--episodes", "2"],
+                         capture_output=True, text=True, check=True)
+    rows = out.stdout.strip().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("| deadly_corridor, Walk straight ahead, skill |")
+    easy, nightmare = ([c.strip() for c in row.strip("|").split("|")] for row in rows[2:])
+    assert easy[0] == "1" and nightmare[0] == "5"
+    assert float(easy[1].split(" ± ")[0]) > float(nightmare[1].split(" ± ")[0]) + 200
+    for args, message in ((["--action", "Jump"], "--action 'Jump'; valid on deadly_corridor: NoOp, Shoot, WalkAndShoot, Walk"),
+                          (["--skills", "6"], "--skills=6; valid: 1, 2, 3, 4, 5")):
+        bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True)
+        assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [f"error: {message} (Doom's skill levels)"
+                                                                          if "skills" in message else f"error: {message}"]
