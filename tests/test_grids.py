@@ -18,14 +18,18 @@ GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "de
          "deadly_corridor_200k.sh"]
 
 
+LANES = {"deadly_corridor_ablation.sh": "A|B|C"}  # the others have lanes A and B
+
+
 @pytest.mark.parametrize("script", GRIDS)
-@pytest.mark.parametrize("lane", [[], ["C"], ["a"]])
+@pytest.mark.parametrize("lane", [[], ["D"], ["a"], ["A B"]])
 def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
     env = {**os.environ, "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
     out = subprocess.run(["bash", str(EXPERIMENTS / script), *lane], capture_output=True, text=True, env=env)
     assert out.returncode == 2
     assert out.stdout == ""
-    assert out.stderr.strip().splitlines() == [f"usage: bash {EXPERIMENTS / script} A|B (got lane '{''.join(lane)}')"]
+    valid = LANES.get(script, "A|B")
+    assert out.stderr.strip().splitlines() == [f"usage: bash {EXPERIMENTS / script} {valid} (got lane '{''.join(lane)}')"]
     assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
 
 
@@ -55,6 +59,15 @@ def test_a_run_with_a_summary_is_skipped_and_the_lane_goes_on(tmp_path):
     assert calls == [f"-m dacan_jax.train experiment=probe seed=1 train.total_steps=10 "
                      f"hydra.run.dir={tmp_path / 'runs'}/next_seed1"]
     assert (tmp_path / "runs").is_dir()
+
+
+def test_arms_restricts_a_lane_to_the_arms_it_names(tmp_path):
+    """lane.sh's run with ARMS="rgb default": the other arms are skipped without starting Python, whatever their seed."""
+    lines = "run default_seed2 seed=2; run kill_reward_100_seed2 seed=2; run rgb_seed2 env.rgb=true seed=2"
+    out, calls = run_lane(tmp_path, "train.total_steps=10", f'ARMS="rgb default"; {lines}')
+    assert "skipping kill_reward_100_seed2: not in ARMS" in out.stdout
+    assert [call.split()[-1] for call in calls] == [f"hydra.run.dir={tmp_path / 'runs'}/default_seed2",
+                                                  f"hydra.run.dir={tmp_path / 'runs'}/rgb_seed2"]
 
 
 def test_a_run_with_a_checkpoint_resumes_to_the_lanes_budget(tmp_path):
