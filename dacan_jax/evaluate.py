@@ -5,14 +5,16 @@ Plays ``episodes`` episodes with the greedy policy (argmax discrete action, cont
 without noise) from the newest checkpoint of the run, or from ``checkpoint=STEP``; prints mean,
 std, min and max of return and kills and writes them to ``RUN_DIR/evaluation/step_<STEP>.json``.
 ``video=true`` also writes the first episode, from the engine's own screen, to
-``RUN_DIR/evaluation/step_<STEP>.mp4`` (a ``.gif`` with ``video_format=gif``).
+``RUN_DIR/evaluation/step_<STEP>.mp4`` (a ``.gif`` with ``video_format=gif``). ``doom_skill=K`` plays the episodes
+at Doom's skill K (1-5) in place of the run's own, into ``step_<STEP>_skill<K>.json`` (and ``.mp4``).
 
 ``policy=NAME`` plays a parameters-only policy file (:mod:`dacan_jax.policy`; a path, or one of the
 committed ``experiments/policies/NAME.npz``) with no run and no training, and writes the same JSON and
 video to ``out`` (default ``runs/policies/NAME/``) as ``evaluation.json`` and ``greedy_episode.mp4``.
 
 Arguments are ``key=value`` like the trainer's: ``run`` or ``policy`` (one of them), ``episodes`` (10),
-``checkpoint`` (newest), ``video`` (false), ``video_format`` (mp4|gif), ``seed`` (10000), ``out``.
+``checkpoint`` (newest), ``video`` (false), ``video_format`` (mp4|gif), ``seed`` (10000), ``out``, ``doom_skill``
+(the run's own).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 from dacan_jax.errors import UsageError
 
 DEFAULTS = {"run": None, "policy": None, "episodes": "10", "checkpoint": None, "video": "false", "video_format": "mp4",
-            "seed": "10000", "out": None}
+            "seed": "10000", "out": None, "doom_skill": None}
 
 
 class LoadedRun(NamedTuple):
@@ -53,11 +55,15 @@ def parse_args(argv: list[str]) -> dict:
         raise UsageError("checkpoint= goes with run=, not with policy= (a policy file holds one checkpoint)")
     if args["run"] and args["out"] is not None:
         raise UsageError("out= goes with policy=; a run's evaluation is written into RUN_DIR/evaluation/")
-    for key in ("episodes", "seed") + (("checkpoint",) if args["checkpoint"] is not None else ()):
+    for key in ("episodes", "seed") + tuple(k for k in ("checkpoint", "doom_skill") if args[k] is not None):
         try:
             args[key] = int(args[key])
         except ValueError:
             raise UsageError(f"{key}={args[key]!r}; it must be an integer") from None
+    if args["doom_skill"] is not None:
+        from dacan_jax.envs.vizdoom_env import check_skill
+
+        check_skill("doom_skill", args["doom_skill"])
     if args["episodes"] < 1:
         raise UsageError(f"episodes={args['episodes']}; it must be a positive integer")
     if args["video"].lower() not in ("true", "false"):
@@ -173,9 +179,17 @@ def evaluate(args: dict, signals=None) -> int:
         out_dir = run_dir / "evaluation"
         json_path, video_path = out_dir / f"step_{run.step}.json", out_dir / f"step_{run.step}.{args['video_format']}"
         where, name = run_dir, run_dir.name
-    described = environment(run.config.env, args["seed"])
+    env_conf, skill = run.config.env, args["doom_skill"]
+    if skill is not None:
+        if not environment(env_conf, args["seed"]).vizdoom:
+            raise UsageError(f"doom_skill={skill}: {where} plays {env_conf.id!r}, not a ViZDoom scenario")
+        env_conf = env_conf.copy()
+        env_conf.doom_skill = skill
+        json_path = json_path.with_name(f"{json_path.stem}_skill{skill}.json")
+        video_path = video_path.with_name(f"{video_path.stem}_skill{skill}{video_path.suffix}")
+    described = environment(env_conf, args["seed"])
     print(f"evaluating {run.config.agent.name} on {described.name} from {where} at step {run.step}, "
-          f"{args['episodes']} greedy episodes", flush=True)
+          f"{args['episodes']} greedy episodes" + (f" at Doom's skill {skill}" if skill is not None else ""), flush=True)
     # ViZDoom renders its own screen; a gymnasium environment renders only when a video is asked for.
     render_mode = "rgb_array" if described.vizdoom or args["video"] else None
     try:
@@ -193,7 +207,7 @@ def evaluate(args: dict, signals=None) -> int:
         env.close()
     # Paths relative to the run directory, so that the file means the same on any machine.
     summary = {("policy" if args["policy"] else "run"): name, "checkpoint_step": run.step, "seed": args["seed"],
-               **summarise(results), "per_episode": results}
+               **({"doom_skill": skill} if skill is not None else {}), **summarise(results), "per_episode": results}
     out_dir.mkdir(parents=True, exist_ok=True)
     if args["video"]:
         video = video_path

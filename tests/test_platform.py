@@ -254,6 +254,11 @@ def test_each_new_agent_trains_through_the_cli_checkpoints_resumes_and_evaluates
     assert result.returncode == 0, result.stderr[-2000:]
     report = json.loads(next((run_dir / "evaluation").glob("step_*.json")).read_text())
     assert report["episodes"] == 5 and all(0.0 <= e["return"] <= 1.0 for e in report["per_episode"])
+    if agent == "pdqn":  # Doom's skill levels are ViZDoom's: one line, exit 2, for one agent (the check is the env's)
+        result = run_cli("evaluate", f"run={run_dir}", "doom_skill=3")
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert result.returncode == 2 and lines == [f"error: doom_skill=3: {run_dir} plays 'dacan_jax/Platform-v0', "
+                                                    f"not a ViZDoom scenario"], result.stderr[-1500:]
 
 
 @pytest.mark.parametrize("multipass", [False, True])

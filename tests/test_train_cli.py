@@ -146,10 +146,26 @@ def test_evaluate_a_named_checkpoint_as_gif(tiny_run):
     assert Image.open(run_dir / "evaluation" / "step_200.gif").n_frames > 1
 
 
+def test_evaluate_at_another_doom_skill_writes_its_own_file(tiny_run):
+    """``doom_skill=1``: the greedy episodes play Doom's skill 1, into step_300_skill1.json beside the run's own."""
+    experiment, run_dir, _ = tiny_run
+    if experiment != "deadly_corridor":
+        pytest.skip("one scenario is enough; the engine's skill change is tests/test_env.py's")
+    result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1", "doom_skill=1"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0].endswith("at step 300, 1 greedy episodes at Doom's skill 1")
+    summary = json.loads((run_dir / "evaluation" / "step_300_skill1.json").read_text())
+    assert summary["doom_skill"] == 1 and summary["episodes"] == 1 and summary["checkpoint_step"] == 300
+    assert f"wrote {run_dir / 'evaluation' / 'step_300_skill1.json'}" in result.stdout
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
         (["episodes=0"], "episodes=0; it must be a positive integer"),
+        (["doom_skill=6"], "doom_skill=6; valid: 1, 2, 3, 4, 5 (Doom's skill levels)"),
+        (["doom_skill=hard"], "doom_skill='hard'; it must be an integer"),
         (["checkpoint=7"], "checkpoint=7 is not in"),
         (["video=maybe"], "video='maybe'; valid: true, false"),
         (["frames=3"], "unknown argument 'frames=3'; valid: run=..., policy=..., episodes=..."),
