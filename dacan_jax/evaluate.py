@@ -179,15 +179,15 @@ def evaluate(args: dict, signals=None) -> int:
         out_dir = run_dir / "evaluation"
         json_path, video_path = out_dir / f"step_{run.step}.json", out_dir / f"step_{run.step}.{args['video_format']}"
         where, name = run_dir, run_dir.name
-    env_conf, skill = run.config.env, args["doom_skill"]
+    described, skill = environment(run.config.env, args["seed"]), args["doom_skill"]
     if skill is not None:
-        if not environment(env_conf, args["seed"]).vizdoom:
-            raise UsageError(f"doom_skill={skill}: {where} plays {env_conf.id!r}, not a ViZDoom scenario")
-        env_conf = env_conf.copy()
+        if not described.vizdoom:
+            raise UsageError(f"doom_skill={skill}: {where} plays {run.config.env.id!r}, not a ViZDoom scenario")
+        env_conf = run.config.env.copy()
         env_conf.doom_skill = skill
+        described = environment(env_conf, args["seed"])  # no engine starts here
         json_path = json_path.with_name(f"{json_path.stem}_skill{skill}.json")
         video_path = video_path.with_name(f"{video_path.stem}_skill{skill}{video_path.suffix}")
-    described = environment(env_conf, args["seed"])
     print(f"evaluating {run.config.agent.name} on {described.name} from {where} at step {run.step}, "
           f"{args['episodes']} greedy episodes" + (f" at Doom's skill {skill}" if skill is not None else ""), flush=True)
     # ViZDoom renders its own screen; a gymnasium environment renders only when a video is asked for.
