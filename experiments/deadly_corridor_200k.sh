@@ -5,7 +5,8 @@
 # Neither takes the kill reward that the combination (deadly_corridor_combined.sh) added.
 # `bash experiments/deadly_corridor_200k.sh A` and `... B`, each in the background. As the other grids, a run with a
 # summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder, seeds 0
-# and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start.
+# and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from the
+# ablation's lane C, which has seed 2 of colour frames: SEEDS=2 runs only that seed, see lane.sh).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 

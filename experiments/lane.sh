@@ -16,11 +16,13 @@ grid() {
 # and summarises it into $RESULTS/NAME/ (experiments/summarise.py). A run whose results folder holds a summary.json
 # is skipped, and one with a checkpoint in $RUNS resumes from it to $BUDGET, so rerunning a lane goes on where it
 # stopped, and a run made with a smaller budget (in a folder that $RUNS names) goes on to this one. With ARMS set
-# (names without their _seedN, space-separated: ARMS="default rgb"), a lane runs only those arms.
+# (names without their _seedN, space-separated: ARMS="default rgb"), a lane runs only those arms; with SEEDS set
+# (SEEDS="2"), only the runs whose name ends in one of those _seedN.
 run() {
   local name=$1; shift
   local dir=$RUNS/$name
   if [ -n "${ARMS:-}" ] && [[ " $ARMS " != *" ${name%_seed*} "* ]]; then echo "skipping $name: not in ARMS"; return; fi
+  if [ -n "${SEEDS:-}" ] && [[ " $SEEDS " != *" ${name##*_seed} "* ]]; then echo "skipping $name: not in SEEDS"; return; fi
   if [ -f "$RESULTS/$name/summary.json" ]; then echo "skipping $name: $RESULTS/$name/summary.json exists"; return; fi
   if compgen -G "$dir/checkpoints/[0-9]*" > /dev/null; then
     python -m dacan_jax.train "resume=$dir" "${BUDGET[@]}" || return

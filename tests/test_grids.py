@@ -70,6 +70,14 @@ def test_arms_restricts_a_lane_to_the_arms_it_names(tmp_path):
                                                   f"hydra.run.dir={tmp_path / 'runs'}/rgb_seed2"]
 
 
+def test_seeds_restricts_a_lane_to_the_seeds_it_names(tmp_path):
+    """lane.sh's run with SEEDS="2": runs of other seeds are skipped without starting Python (seed 12 is not seed 2)."""
+    lines = "run rgb_seed0 seed=0; run rgb_seed12 seed=12; run rgb_seed2 seed=2"
+    out, calls = run_lane(tmp_path, "train.total_steps=10", f'SEEDS=2; {lines}')
+    assert "skipping rgb_seed0: not in SEEDS" in out.stdout and "skipping rgb_seed12: not in SEEDS" in out.stdout
+    assert [call.split()[-1] for call in calls] == [f"hydra.run.dir={tmp_path / 'runs'}/rgb_seed2"]
+
+
 def test_a_run_with_a_checkpoint_resumes_to_the_lanes_budget(tmp_path):
     """lane.sh's run: a run folder with a checkpoint goes on from it, to the lane's budget (a run made with a smaller
     one, such as the ablation's 100,000 steps, goes on to 200,000)."""
