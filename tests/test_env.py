@@ -203,6 +203,9 @@ def test_doom_skill_plays_from_the_next_reset_on_a_new_engine(make_env):
     from dacan_jax.envs.vizdoom_env import scenario_skill
 
     assert scenario_skill("deadly_corridor") == 5 and scenario_skill("defend_the_center") == 3
+    scenario_skill.cache_clear()
+    assert [scenario_skill("deadly_corridor") for _ in range(3)] == [5, 5, 5]
+    assert scenario_skill.cache_info().misses == 1  # the .cfg is read once, not at every reset
     nightmare, easy = make_env(scenario="deadly_corridor"), make_env(scenario="deadly_corridor", doom_skill=1)
     assert (nightmare.doom_skill, easy.doom_skill) == (5, 1)
     at_5, at_1 = walk_and_shoot_episode(nightmare, 0), walk_and_shoot_episode(easy, 0)

@@ -13,6 +13,7 @@ positive ``TURN_LEFT_RIGHT_DELTA`` turns right, which *decreases* the ``ANGLE`` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import weakref
@@ -53,8 +54,10 @@ DOOM_SKILLS = (1, 2, 3, 4, 5)
 ENGINE_DEFAULT_SKILL = 3
 
 
+@functools.lru_cache(maxsize=None)
 def scenario_skill(scenario: str) -> int:
-    """The ``doom_skill`` of a shipped scenario's .cfg (Deadly Corridor: 5, Defend The Center: 3)."""
+    """The ``doom_skill`` of a shipped scenario's .cfg (Deadly Corridor: 5, Defend The Center: 3), read once a
+    scenario: after a skill curriculum's last stage every reset asks for it."""
     with open(os.path.join(vzd.scenarios_path, scenario + ".cfg")) as f:
         for line in f:
             key, sep, value = line.split("#")[0].partition("=")
