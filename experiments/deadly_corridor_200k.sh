@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Deadly Corridor, the two single changes that rose most on both seeds of the ablation (experiments/README.md), each
+# Deadly Corridor, the single changes that rose most in the ablation (experiments/README.md), each
 # alone at the budget: 200,000 agent steps, 3 seeds, 20 greedy episodes at the end. Lane A: colour frames
 # (`env.rgb=true`); lane B: turn, walk and strafe as three continuous actions (`experiment=deadly_corridor_continuous`).
 # Neither takes the kill reward that the combination (deadly_corridor_combined.sh) added. Lane C: that kill reward
