@@ -2,7 +2,8 @@
 # Deadly Corridor, DACAN's default against one change at a time (issue: Deadly Corridor past the paper), 2 seeds,
 # 100,000 agent steps a run, 20 greedy episodes at the end, in two lanes that share the machine:
 # `bash experiments/deadly_corridor_ablation.sh A` (seed 0) and `... B` (seed 1), each in the background. Lane C is
-# seed 2, for a third seed of the arms that ARMS names: `ARMS=default bash ... C` and `ARMS=rgb bash ... C` at once.
+# seed 2, for a third seed of the arms that ARMS names: `ARMS=default bash ... C` and `ARMS=rgb bash ... C` at once;
+# lanes D and E are seeds 3 and 4, for five seeds of the arms ARMS names (`ARMS="default kill_reward_100" bash ... D`).
 #
 # As experiments/fig3.sh: each run trains into $RUNS/<name>, is evaluated and summarised into $RESULTS/<name>/; a run
 # with a summary.json is skipped, one with a checkpoint resumes. Run from a checkout of a fixed commit.
@@ -12,7 +13,7 @@ cd "$(dirname "$0")/.."
 EXPERIMENT=deadly_corridor
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=100000)
-LANES="A B C"
+LANES="A B C D E"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_ablation "${1:-}"
@@ -21,6 +22,8 @@ case "$1" in
   A) seed=0 ;;
   B) seed=1 ;;
   C) seed=2 ;;
+  D) seed=3 ;;
+  E) seed=4 ;;
 esac
 # Each arm is today's default (agent=dacan, experiment=deadly_corridor) with one change; a lane goes through the
 # arms in this order, so that two lanes stopped part-way leave every finished arm with both seeds.

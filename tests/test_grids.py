@@ -18,11 +18,11 @@ GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "de
          "deadly_corridor_200k.sh"]
 
 
-LANES = {"deadly_corridor_ablation.sh": "A|B|C", "deadly_corridor_200k.sh": "A|B|C"}  # the others have lanes A and B
+LANES = {"deadly_corridor_ablation.sh": "A|B|C|D|E", "deadly_corridor_200k.sh": "A|B|C"}  # the others have lanes A and B
 
 
 @pytest.mark.parametrize("script", GRIDS)
-@pytest.mark.parametrize("lane", [[], ["D"], ["a"], ["A B"]])
+@pytest.mark.parametrize("lane", [[], ["Z"], ["a"], ["A B"]])
 def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
     env = {**os.environ, "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
     out = subprocess.run(["bash", str(EXPERIMENTS / script), *lane], capture_output=True, text=True, env=env)
