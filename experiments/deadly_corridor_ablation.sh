@@ -38,3 +38,5 @@ run "frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
 run "damage_penalty_1_seed$seed" agent=dacan env.damage_penalty=1 "seed=$seed"  # -1 a point of health lost
 # Doom's skill 1, then 3, for 25,000 steps each, then the scenario's own 5 (Nightmare), which evaluate plays
 run "skill_curriculum_seed$seed" agent=dacan "env.skill_curriculum=[1,3]" env.skill_stage_steps=25000 "seed=$seed"
+# an update every 2 agent steps in place of 4: twice the updates (and the samples replayed) for the same experience
+run "train_freq_2_seed$seed" agent=dacan train.train_freq=2 "seed=$seed"
