@@ -40,3 +40,5 @@ run "damage_penalty_1_seed$seed" agent=dacan env.damage_penalty=1 "seed=$seed"  
 run "skill_curriculum_seed$seed" agent=dacan "env.skill_curriculum=[1,3]" env.skill_stage_steps=25000 "seed=$seed"
 # an update every 2 agent steps in place of 4: twice the updates (and the samples replayed) for the same experience
 run "train_freq_2_seed$seed" agent=dacan train.train_freq=2 "seed=$seed"
+# the kill reward at three times the size: +3 a kill at the 0.01 reward scale, above the kill_reward_100 arm's +1
+run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed"
