@@ -4,8 +4,9 @@
 # (`env.rgb=true`); lane B: turn, walk and strafe as three continuous actions (`experiment=deadly_corridor_continuous`).
 # Neither takes the kill reward that the combination (deadly_corridor_combined.sh) added. Lane C: that kill reward
 # alone (`env.kill_reward=100`), above the default on 3 of the ablation's 4 seeds at 100,000 steps. Lane D: the
-# default itself, the reference at this budget.
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D), each in the background. As the other grids, a run
+# default itself, the reference at this budget. Lane E: the kill reward at 300 (`env.kill_reward=300`), the ablation's
+# kill_reward_300 arm.
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -15,7 +16,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D"
+LANES="A B C D E"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -26,5 +27,6 @@ for seed in 0 1 2; do
     B) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan "seed=$seed" ;;
     C) EXPERIMENT=deadly_corridor run "kill_reward_100_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed" ;;
     D) EXPERIMENT=deadly_corridor run "default_seed$seed" agent=dacan "seed=$seed" ;;
+    E) EXPERIMENT=deadly_corridor run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed" ;;
   esac
 done
