@@ -4,7 +4,8 @@
 # (`env.rgb=true`); lane B: turn, walk and strafe as three continuous actions (`experiment=deadly_corridor_continuous`).
 # Neither takes the kill reward that the combination (deadly_corridor_combined.sh) added. Lane C: that kill reward
 # alone (`env.kill_reward=100`), above the default on 3 of the ablation's 4 seeds at 100,000 steps. Lane D: the
-# default itself, the reference at this budget. Lane E: the kill reward at 300 (`env.kill_reward=300`), the ablation's
+# default itself, the reference at this budget. A, B and D pin env.kill_reward=0: their runs predate the kill reward
+# of experiment=deadly_corridor. Lane E: the kill reward at 300 (`env.kill_reward=300`), the ablation's
 # kill_reward_300 arm.
 # `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
@@ -23,10 +24,10 @@ grid deadly_corridor_200k "${1:-}"
 
 for seed in 0 1 2; do
   case "$1" in
-    A) EXPERIMENT=deadly_corridor run "rgb_seed$seed" agent=dacan env.rgb=true "seed=$seed" ;;
-    B) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan "seed=$seed" ;;
+    A) EXPERIMENT=deadly_corridor run "rgb_seed$seed" agent=dacan env.kill_reward=0 env.rgb=true "seed=$seed" ;;
+    B) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan env.kill_reward=0 "seed=$seed" ;;
     C) EXPERIMENT=deadly_corridor run "kill_reward_100_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed" ;;
-    D) EXPERIMENT=deadly_corridor run "default_seed$seed" agent=dacan "seed=$seed" ;;
+    D) EXPERIMENT=deadly_corridor run "default_seed$seed" agent=dacan env.kill_reward=0 "seed=$seed" ;;
     E) EXPERIMENT=deadly_corridor run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed" ;;
   esac
 done

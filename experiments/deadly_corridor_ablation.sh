@@ -25,20 +25,21 @@ case "$1" in
   D) seed=3 ;;
   E) seed=4 ;;
 esac
-# Each arm is today's default (agent=dacan, experiment=deadly_corridor) with one change; a lane goes through the
-# arms in this order, so that two lanes stopped part-way leave every finished arm with both seeds.
-run "default_seed$seed" agent=dacan "seed=$seed"
+# Each arm is the default of the time (agent=dacan, experiment=deadly_corridor, without the kill reward that
+# experiment=deadly_corridor has since taken: env.kill_reward=0) with one change; a lane goes through the arms in this
+# order, so that two lanes stopped part-way leave every finished arm with both seeds.
+run "default_seed$seed" agent=dacan env.kill_reward=0 "seed=$seed"
 run "kill_reward_100_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed"  # +1 a kill at the 0.01 reward scale
-EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan "seed=$seed"  # n = 3: turn, walk, strafe
-run "shift_augmentation_seed$seed" agent=dacan agent.augmentation=shift "seed=$seed"
-run "rgb_seed$seed" agent=dacan env.rgb=true "seed=$seed"
-run "n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
-run "entropy_0.03_seed$seed" agent=dacan agent.entropy_coef=0.03 "seed=$seed"
-run "frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
-run "damage_penalty_1_seed$seed" agent=dacan env.damage_penalty=1 "seed=$seed"  # -1 a point of health lost
+EXPERIMENT=deadly_corridor_continuous run "continuous_movement_seed$seed" agent=dacan env.kill_reward=0 "seed=$seed"  # n = 3: turn, walk, strafe
+run "shift_augmentation_seed$seed" agent=dacan env.kill_reward=0 agent.augmentation=shift "seed=$seed"
+run "rgb_seed$seed" agent=dacan env.kill_reward=0 env.rgb=true "seed=$seed"
+run "n_step_5_seed$seed" agent=dacan env.kill_reward=0 agent.n_step=5 "seed=$seed"
+run "entropy_0.03_seed$seed" agent=dacan env.kill_reward=0 agent.entropy_coef=0.03 "seed=$seed"
+run "frame_skip_2_seed$seed" agent=dacan env.kill_reward=0 env.frame_skip=2 "seed=$seed"
+run "damage_penalty_1_seed$seed" agent=dacan env.kill_reward=0 env.damage_penalty=1 "seed=$seed"  # -1 a point of health lost
 # Doom's skill 1, then 3, for 25,000 steps each, then the scenario's own 5 (Nightmare), which evaluate plays
-run "skill_curriculum_seed$seed" agent=dacan "env.skill_curriculum=[1,3]" env.skill_stage_steps=25000 "seed=$seed"
+run "skill_curriculum_seed$seed" agent=dacan env.kill_reward=0 "env.skill_curriculum=[1,3]" env.skill_stage_steps=25000 "seed=$seed"
 # an update every 2 agent steps in place of 4: twice the updates (and the samples replayed) for the same experience
-run "train_freq_2_seed$seed" agent=dacan train.train_freq=2 "seed=$seed"
+run "train_freq_2_seed$seed" agent=dacan env.kill_reward=0 train.train_freq=2 "seed=$seed"
 # the kill reward at three times the size: +3 a kill at the 0.01 reward scale, above the kill_reward_100 arm's +1
 run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed"

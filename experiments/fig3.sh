@@ -11,6 +11,7 @@ cd "$(dirname "$0")/.."
 BUDGET=(train.total_episodes=2500 train.total_steps=250000)
 
 EXPERIMENT=deadly_corridor
+# The thesis's reward: every run pins env.kill_reward=0 (experiment=deadly_corridor has since added +100 a kill).
 EVAL_EPISODES=20
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
@@ -18,35 +19,35 @@ grid fig3_deadly_corridor "${1:-}"
 
 case "$1" in
   A)
-    run dacan_seed0 agent=dacan seed=0
-    run dacan_seed1 agent=dacan seed=1
-    run dacan_seed2 agent=dacan seed=2
-    run dacan_seed3 agent=dacan seed=3
-    run dacan_seed4 agent=dacan seed=4
-    run dacan_paper_seed0 agent=dacan_paper seed=0
-    run nnc_seed0 agent=nnc seed=0
-    run nnc_seed1 agent=nnc seed=1
-    run dacan_paper_seed1 agent=dacan_paper seed=1
-    run nnc_seed2 agent=nnc seed=2
-    run dacan_paper_seed2 agent=dacan_paper seed=2
+    run dacan_seed0 agent=dacan env.kill_reward=0 seed=0
+    run dacan_seed1 agent=dacan env.kill_reward=0 seed=1
+    run dacan_seed2 agent=dacan env.kill_reward=0 seed=2
+    run dacan_seed3 agent=dacan env.kill_reward=0 seed=3
+    run dacan_seed4 agent=dacan env.kill_reward=0 seed=4
+    run dacan_paper_seed0 agent=dacan_paper env.kill_reward=0 seed=0
+    run nnc_seed0 agent=nnc env.kill_reward=0 seed=0
+    run nnc_seed1 agent=nnc env.kill_reward=0 seed=1
+    run dacan_paper_seed1 agent=dacan_paper env.kill_reward=0 seed=1
+    run nnc_seed2 agent=nnc env.kill_reward=0 seed=2
+    run dacan_paper_seed2 agent=dacan_paper env.kill_reward=0 seed=2
     # DDPG's runs are the longest (it dies least often, so 2,500 episodes are the most steps): last
-    run ddpg_seed0 agent=ddpg seed=0
-    run ddpg_seed1 agent=ddpg seed=1
-    run ddpg_seed2 agent=ddpg seed=2
+    run ddpg_seed0 agent=ddpg env.kill_reward=0 seed=0
+    run ddpg_seed1 agent=ddpg env.kill_reward=0 seed=1
+    run ddpg_seed2 agent=ddpg env.kill_reward=0 seed=2
     ;;
   B)
-    run ddqn_seed0 agent=ddqn seed=0
-    run ddqn_seed1 agent=ddqn seed=1
-    run ddqn_seed2 agent=ddqn seed=2
-    run ddqn_seed3 agent=ddqn seed=3
-    run ddqn_seed4 agent=ddqn seed=4
-    run maddpg_seed0 agent=maddpg seed=0
-    run hybrid_sac_seed0 agent=hybrid_sac seed=0
-    run maddpg_seed1 agent=maddpg seed=1
-    run hybrid_sac_seed1 agent=hybrid_sac seed=1
-    run maddpg_seed2 agent=maddpg seed=2
-    run hybrid_sac_seed2 agent=hybrid_sac seed=2
+    run ddqn_seed0 agent=ddqn env.kill_reward=0 seed=0
+    run ddqn_seed1 agent=ddqn env.kill_reward=0 seed=1
+    run ddqn_seed2 agent=ddqn env.kill_reward=0 seed=2
+    run ddqn_seed3 agent=ddqn env.kill_reward=0 seed=3
+    run ddqn_seed4 agent=ddqn env.kill_reward=0 seed=4
+    run maddpg_seed0 agent=maddpg env.kill_reward=0 seed=0
+    run hybrid_sac_seed0 agent=hybrid_sac env.kill_reward=0 seed=0
+    run maddpg_seed1 agent=maddpg env.kill_reward=0 seed=1
+    run hybrid_sac_seed1 agent=hybrid_sac env.kill_reward=0 seed=1
+    run maddpg_seed2 agent=maddpg env.kill_reward=0 seed=2
+    run hybrid_sac_seed2 agent=hybrid_sac env.kill_reward=0 seed=2
     # Algorithm 1's schedule (an update every agent step from the 32nd), once, to measure what the schedule does
-    run dacan_paper_algorithm1_seed0 agent=dacan_paper seed=0 train.train_freq=1 train.learning_starts=32
+    run dacan_paper_algorithm1_seed0 agent=dacan_paper env.kill_reward=0 seed=0 train.train_freq=1 train.learning_starts=32
     ;;
 esac

@@ -72,3 +72,13 @@ def test_every_preset_is_its_library_config():
                 assert config_lib.to_agent_config(cfg.agent) == expected, preset
     for path in (CONF_DIR / "agent").glob("*.yaml"):  # no value restated
         assert [line for line in path.read_text().splitlines() if line and not line.startswith(("#", "defaults:", "  - "))] == []
+
+
+@pytest.mark.parametrize("experiment, kill_reward", [("deadly_corridor", 100.0), ("deadly_corridor_continuous", 100.0),
+                                                     ("defend_the_center", 0.0), ("platform", 0.0)])
+def test_deadly_corridor_and_only_it_pays_a_kill_reward_in_the_stored_reward(experiment, kill_reward):
+    """The kill reward is Deadly Corridor's shaping (with its 0.01 reward scale), for every agent and preset;
+    Defend The Center already pays a kill, and Platform has no kill count."""
+    for agent in ("dacan", "dacan_paper"):
+        assert compose(f"experiment={experiment}", f"agent={agent}").env.kill_reward == kill_reward
+    assert compose(f"experiment={experiment}", "env.kill_reward=0").env.kill_reward == 0.0
