@@ -43,3 +43,7 @@ run "skill_curriculum_seed$seed" agent=dacan env.kill_reward=0 "env.skill_curric
 run "train_freq_2_seed$seed" agent=dacan env.kill_reward=0 train.train_freq=2 "seed=$seed"
 # the kill reward at three times the size: +3 a kill at the 0.01 reward scale, above the kill_reward_100 arm's +1
 run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed"
+# Arms on today's default, the kill reward (env.kill_reward=100, experiment=deadly_corridor's own since the arms above
+# ran), with one change; their reference is kill_reward_100 above. Twice the learning rate of both the critic and
+# the actors: the kill reward's training return still climbs, slowly, from step 50,000 to 200,000.
+run "kill_reward_100_lr_5e-4_seed$seed" agent=dacan env.kill_reward=100 agent.critic_learning_rate=5e-4 agent.actor_learning_rate=5e-4 "seed=$seed"

@@ -83,22 +83,12 @@ def test_a_bad_value_in_any_job_is_one_line_before_any_job_starts(tmp_path):
     assert result.returncode == 2 and "resume= does not go with -m" in result.stderr
 
 
-def test_a_grid_on_a_local_ray_cluster(tmp_path):
-    """``pip install -e ".[ray]"``: the jobs run at once, each in a fresh Ray worker process."""
-    pytest.importorskip("hydra_plugins.hydra_ray_launcher")
-    sweep = tmp_path / "multirun"
-    result = multirun("hydra/launcher=ray", "+hydra.launcher.ray.remote.num_cpus=1", "seed=0,1", *TINY,
-                      f"hydra.sweep.dir={sweep}", timeout=900)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.splitlines()[0] == f"multirun: 2 jobs, in parallel on Ray, under {sweep}/"
-    runs = sorted(p for p in sweep.iterdir() if p.is_dir())
-    assert len(runs) == 2 and all(checkpoint_steps(p) == [100, 150] for p in runs)
-
-
 def test_ctrl_c_stops_a_ray_grid_with_a_checkpoint_per_running_job_and_a_rerun_resumes_it(tmp_path):
-    """SIGINT to the driver's process group, as a terminal's Ctrl-C: Ray's workers are in groups of
-    their own, so the request reaches them through ``stop_requested`` in the sweep directory. The
-    two running jobs save and stop, the queued third does not start, and the rerun clears the file."""
+    """A grid on a local Ray cluster (``pip install -e ".[ray]"``): two jobs run at once, each in a Ray
+    worker process of its own. SIGINT to the driver's process group, as a terminal's Ctrl-C: Ray's workers
+    are in groups of their own, so the request reaches them through ``stop_requested`` in the sweep
+    directory. The two running jobs save and stop, the queued third does not start, and the rerun clears
+    the file and runs the third to its budget on Ray."""
     pytest.importorskip("hydra_plugins.hydra_ray_launcher")
     sweep = tmp_path / "multirun"
     out = tmp_path / "driver.log"
@@ -123,6 +113,7 @@ def test_ctrl_c_stops_a_ray_grid_with_a_checkpoint_per_running_job_and_a_rerun_r
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
     text = out.read_text()
+    assert f"multirun: 3 jobs, in parallel on Ray, under {sweep}/" in text.splitlines()
     assert "grid stopped by SIGINT: its running jobs saved a checkpoint" in text
     runs = {int(re.search(r"seed=(\d)", p.name).group(1)): p for p in sweep.iterdir() if p.is_dir()}
     saved = {seed: checkpoint_steps(run) for seed, run in runs.items()}
@@ -136,6 +127,7 @@ def test_ctrl_c_stops_a_ray_grid_with_a_checkpoint_per_running_job_and_a_rerun_r
 
     result = multirun(*args, "train.total_steps=150", timeout=600)  # the stopped jobs are past 150: finished
     assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0] == f"multirun: 3 jobs, in parallel on Ray, under {sweep}/"
     assert not (sweep / "stop_requested").exists()
     assert result.stdout.count("skipping ") == 2
     runs = {int(re.search(r"seed=(\d)", p.name).group(1)): p for p in sweep.iterdir() if p.is_dir()}

@@ -211,7 +211,7 @@ PROBE_DACAN = dict(tau=0.01, critic_learning_rate=1e-3, actor_learning_rate=1e-3
 ], ids=["dacan", "dacan_nstep_trunk_twin", "ddqn", "hybrid_sac"])
 def test_agents_learn_the_delayed_probe(agent_name, config, num_continuous, floor, seed):
     env = HybridProbeEnv(num_discrete=3, num_continuous=num_continuous, delay=3)
-    greedy = delayed_probe_greedy(agent_name, config, env, steps=5000, seed=seed)
+    greedy = delayed_probe_greedy(agent_name, config, env, steps=3000, seed=seed)
     print(f"{agent_name}: greedy return {greedy:.3f} on the delayed probe (random about {0.42 / 3 if num_continuous else 1 / 3:.2f})")
     assert greedy >= floor
 

@@ -319,15 +319,22 @@ def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resu
 @pytest.mark.parametrize("agent", ["dacan", "hybrid_sac", "nnc"])
 def test_every_agent_with_n_continuous_actions_trains_with_turn_walk_and_strafe_and_resumes(tmp_path, agent):
     """n = 3 (experiment=deadly_corridor_continuous) through the CLI on the real engine: shapes, a
-    checkpoint, a resume."""
+    checkpoint, a resume, and evaluate reading the checkpoint; with ``train.overlap=true``, as the
+    baselines' test below (these are Hybrid SAC's and NNC's runs on Deadly Corridor)."""
     run_dir = tmp_path / "run"
     result = run_train("experiment=deadly_corridor_continuous", f"agent={agent}", "train.total_steps=200",
-                       "checkpoint.every_steps=100", *TINY, f"hydra.run.dir={run_dir}")
+                       "checkpoint.every_steps=100", "train.overlap=true", *TINY, f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.splitlines()[0].startswith(f"training {agent} on deadly_corridor")
     assert checkpoint_steps(run_dir) == [100, 200]
     result = run_train(f"resume={run_dir}", "train.total_steps=300")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "resuming" in result.stdout and checkpoint_steps(run_dir)[-1] == 300
+    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
+                                capture_output=True, text=True, timeout=300)
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    summary = json.loads((run_dir / "evaluation" / "step_300.json").read_text())
+    assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0
 
 
 def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
@@ -344,10 +351,10 @@ def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.parametrize("agent, experiment", [("ddqn", "defend_the_center"), ("ddpg", "deadly_corridor"),
-                                               ("maddpg", "defend_the_center"), ("nnc", "deadly_corridor"),
-                                               ("hybrid_sac", "defend_the_center"), ("hybrid_sac", "deadly_corridor")])
+                                               ("maddpg", "defend_the_center"), ("hybrid_sac", "defend_the_center")])
 def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint(tmp_path, agent, experiment):
-    """With ``train.overlap=true``: the learner's acting copy works for every agent's state."""
+    """With ``train.overlap=true``: the learner's acting copy works for every agent's state. NNC's and Hybrid
+    SAC's Deadly Corridor runs are the n = 3 test's above (DACAN's, the tests' default agent, are everywhere)."""
     run_dir = tmp_path / "run"
     result = run_train(f"agent={agent}", f"experiment={experiment}", "train.total_steps=200", "checkpoint.every_steps=200",
                        "train.overlap=true", *TINY, f"hydra.run.dir={run_dir}")
