@@ -19,6 +19,16 @@ def run_train(*args, timeout=240):
     return subprocess.run([sys.executable, "-m", "dacan_jax.train", *args], capture_output=True, text=True, timeout=timeout)
 
 
+def evaluate_one_episode(run_dir, step):
+    """``evaluate`` on the run's newest checkpoint, one episode: it exits 0 and writes that step's summary."""
+    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
+                                capture_output=True, text=True, timeout=300)
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    summary = json.loads((run_dir / "evaluation" / f"step_{step}.json").read_text())
+    assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0
+    return evaluation
+
+
 def read_rows(run_dir):
     with open(run_dir / "metrics.csv") as f:
         return list(csv.DictReader(f))
@@ -330,11 +340,7 @@ def test_every_agent_with_n_continuous_actions_trains_with_turn_walk_and_strafe_
     result = run_train(f"resume={run_dir}", "train.total_steps=300")
     assert result.returncode == 0, result.stderr[-2000:]
     assert "resuming" in result.stdout and checkpoint_steps(run_dir)[-1] == 300
-    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
-                                capture_output=True, text=True, timeout=300)
-    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
-    summary = json.loads((run_dir / "evaluation" / "step_300.json").read_text())
-    assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0
+    evaluate_one_episode(run_dir, 300)
 
 
 def test_corrupted_checkpoint_is_a_clear_error(tmp_path):
@@ -362,12 +368,8 @@ def test_every_baseline_trains_through_the_cli_and_evaluate_reads_its_checkpoint
     assert result.stdout.splitlines()[0].startswith(f"training {agent} on {experiment}")
     assert checkpoint_steps(run_dir) == [200]
     assert any(r["kind"] == "train" and r["critic_loss"] for r in read_rows(run_dir))
-    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "episodes=1"],
-                                capture_output=True, text=True, timeout=300)
-    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    evaluation = evaluate_one_episode(run_dir, 200)
     assert evaluation.stdout.splitlines()[0].startswith(f"evaluating {agent} on {experiment}")
-    summary = json.loads((run_dir / "evaluation" / "step_200.json").read_text())
-    assert summary["episodes"] == 1 and summary["per_episode"][0]["length"] > 0
 
 
 def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_path):
