@@ -9,7 +9,7 @@
 # kill_reward_300 arm. Lane F: turn, walk and strafe as three continuous actions on the kill reward that
 # experiment=deadly_corridor pays since lane C (`experiment=deadly_corridor_continuous env.kill_reward=100`): lane B on
 # the current default.
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E), each in the background. As the other grids, a run
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
