@@ -47,3 +47,8 @@ run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed"
 # ran), with one change; their reference is kill_reward_100 above. Twice the learning rate of both the critic and
 # the actors: the kill reward's training return still climbs, slowly, from step 50,000 to 200,000.
 run "kill_reward_100_lr_5e-4_seed$seed" agent=dacan env.kill_reward=100 agent.critic_learning_rate=5e-4 agent.actor_learning_rate=5e-4 "seed=$seed"
+# A longer horizon: gamma 0.995 in place of 0.99 (with the 3-step returns), for an episode that pays for distance
+# walked only after the monsters in front are dead.
+run "kill_reward_100_gamma_0.995_seed$seed" agent=dacan env.kill_reward=100 agent.gamma=0.995 "seed=$seed"
+# Four times the learning rates (1e-3), the next step past the lr_5e-4 arm.
+run "kill_reward_100_lr_1e-3_seed$seed" agent=dacan env.kill_reward=100 agent.critic_learning_rate=1e-3 agent.actor_learning_rate=1e-3 "seed=$seed"
