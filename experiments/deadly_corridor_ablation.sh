@@ -52,3 +52,7 @@ run "kill_reward_100_lr_5e-4_seed$seed" agent=dacan env.kill_reward=100 agent.cr
 run "kill_reward_100_gamma_0.995_seed$seed" agent=dacan env.kill_reward=100 agent.gamma=0.995 "seed=$seed"
 # Four times the learning rates (1e-3), the next step past the lr_5e-4 arm.
 run "kill_reward_100_lr_1e-3_seed$seed" agent=dacan env.kill_reward=100 agent.critic_learning_rate=1e-3 agent.actor_learning_rate=1e-3 "seed=$seed"
+# Finer aim: the turn's maximum halved, 5 degrees a tic (20 an agent step at frame skip 4) in place of the paper's 10,
+# so the same tanh output and exploration noise (scale 0.2) move the aim half as far; DDQN's turn table (up to 8
+# degrees) does not fit under it and DACAN does not use it.
+run "kill_reward_100_max_turn_5_seed$seed" agent=dacan env.kill_reward=100 env.max_turn_degrees=5 env.discretised_turns=null "seed=$seed"

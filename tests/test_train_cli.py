@@ -272,6 +272,8 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["experiment=deadly_corridor_continuous", "env.num_continuous=1", "env.continuous_buttons=[JUMP_DELTA]"],
          "unknown continuous button 'JUMP_DELTA'; valid: TURN_LEFT_RIGHT_DELTA, LOOK_UP_DOWN_DELTA,"),
         (["experiment=deadly_corridor_continuous", "env.max_move_forward_backward=0"], "max_move_forward_backward=0.0; it must be a positive"),
+        (["experiment=deadly_corridor", "env.max_turn_degrees=5"],
+         "discretised_turns [-8.0, 8.0] must be non-zero and within +-max_turn_degrees=5.0 (env.discretised_turns=null for"),
         (["agent=sac"], "unknown agent 'sac'; valid choices: dacan, dacan_paper, ddpg, ddpg_paper, ddqn, ddqn_paper, hybrid_sac,"),
         (["train.total_steps=0"], "train.total_steps=0; it must be a positive integer"),
         (["train.learning_starts=500", "train.total_steps=100"], "train.learning_starts=500 is larger than train.total_steps=100"),

@@ -198,7 +198,8 @@ class DoomEnvConfig:
             raise ValueError(f"discretised_turn_step={self.discretised_turn_step!r}; it must lie in (0, max_turn_degrees={self.max_turn_degrees}]")
         bad = [t for t in self.discretised_turns or () if not np.isfinite(t) or abs(t) > self.max_turn_degrees or t == 0]
         if bad:
-            raise ValueError(f"discretised_turns {bad} must be non-zero and within +-max_turn_degrees={self.max_turn_degrees}")
+            raise ValueError(f"discretised_turns {bad} must be non-zero and within +-max_turn_degrees={self.max_turn_degrees} "
+                             "(env.discretised_turns=null for an agent that turns continuously, such as DACAN)")
         if self.turn_combine not in ("union", "product"):
             raise ValueError(f"turn_combine={self.turn_combine!r}; valid: union, product")
         if self.episode_timeout is not None and self.episode_timeout < 1:
