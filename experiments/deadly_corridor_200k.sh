@@ -8,8 +8,9 @@
 # of experiment=deadly_corridor. Lane E: the kill reward at 300 (`env.kill_reward=300`), the ablation's
 # kill_reward_300 arm. Lane F: turn, walk and strafe as three continuous actions on the kill reward that
 # experiment=deadly_corridor pays since lane C (`experiment=deadly_corridor_continuous env.kill_reward=100`): lane B on
-# the current default.
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F), each in the background. As the other grids, a run
+# the current default. Lane G: gamma 0.995 on that kill reward (`env.kill_reward=100 agent.gamma=0.995`), the
+# ablation's kill_reward_100_gamma_0.995 arm.
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -19,7 +20,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F"
+LANES="A B C D E F G"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -32,5 +33,6 @@ for seed in ${SEEDS:-0 1 2}; do
     D) EXPERIMENT=deadly_corridor run "default_seed$seed" agent=dacan env.kill_reward=0 "seed=$seed" ;;
     E) EXPERIMENT=deadly_corridor run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed" ;;
     F) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_kill_reward_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed" ;;
+    G) EXPERIMENT=deadly_corridor run "kill_reward_100_gamma_0.995_seed$seed" agent=dacan env.kill_reward=100 agent.gamma=0.995 "seed=$seed" ;;
   esac
 done
