@@ -1,7 +1,9 @@
 """The ablation table: ``python experiments/table.py results/GLOB...`` prints one markdown row per
 configuration (the result folder's name without its ``_seedN`` suffix) with the mean and the sample std
 (ddof 1; "-" for one seed) over seeds of the greedy kills and return, the last 100 training episodes' kills, wall time and agent
-steps per second, from each folder's ``summary.json``."""
+steps per second, from each folder's ``summary.json``. ``python experiments/table.py --runs results/GLOB...`` prints one row
+per run instead: its training episodes, wall time, greedy return (mean ± std over its 20 episodes), greedy kills and
+episode length, and the mean return of its last 100 training episodes."""
 
 import json
 import re
@@ -19,7 +21,26 @@ def mean_std(values: list[float]) -> str:
     return f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f}"
 
 
+def runs_table(paths: list[str]) -> None:
+    """One row per run folder with a summary.json, in the order given."""
+    print("| run | episodes | wall time (s) | greedy return (mean ± std) | greedy kills | greedy episode length "
+          "| training return, last 100 episodes |")
+    print("|---|---|---|---|---|---|---|")
+    for path in paths:
+        summary_path = Path(path) / "summary.json"
+        if not summary_path.exists():
+            continue
+        s = json.loads(summary_path.read_text())
+        greedy = s.get("greedy_evaluation")
+        evaluated = (f"{greedy['return']['mean']:.2f} ± {greedy['return']['std']:.2f} | {greedy['kills']['mean']:.2f} "
+                     f"| {greedy['length']['mean']:.1f}") if greedy else "- | - | -"
+        print(f"| `{s['run']}` | {s['episodes']:,} | {s['wall_time_s']:,.0f} | {evaluated} "
+              f"| {s['last_100_episodes']['mean_return']:.1f} |")
+
+
 def main(paths: list[str]) -> None:
+    if paths[:1] == ["--runs"]:
+        return runs_table(paths[1:])
     groups = defaultdict(list)
     for path in paths:
         summary_path = Path(path) / "summary.json"

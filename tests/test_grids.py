@@ -1,7 +1,7 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
 deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made, a
 run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget;
-corridor.py, which reads where a run's Deadly Corridor episodes end; and constant_policy.py, the floor of a policy that
+corridor.py, which reads where a run's Deadly Corridor episodes end; table.py's rows; and constant_policy.py, the floor of a policy that
 learns nothing."""
 
 import csv
@@ -106,6 +106,31 @@ def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp
     row = out.stdout.strip().splitlines()[-1]
     assert row == (f"| {tmp_path.name} | 4 | 50.0% | 40.0 | 2.00 | 400 | 25.0% | 0:25% 400:50% 1200:25% "
                    f"| 900.00 | 400 | 1 of 3 |")
+
+
+def test_table_averages_seeds_per_arm_and_lists_each_run(tmp_path):
+    """table.py: one row per arm (the folder name less _seedN) with the mean and sample std over its seeds;
+    --runs: one row per run, a run without its greedy evaluation shown with dashes."""
+    def summary(run, seed, greedy_return, kills, evaluated=True):
+        s = {"run": run, "seed": seed, "agent_steps": 1000, "episodes": 1234, "wall_time_s": 100.0 + seed,
+             "agent_steps_per_s": 10.0, "last_100_episodes": {"mean_return": 50.0 + seed, "mean_kills": kills}}
+        if evaluated:
+            s["greedy_evaluation"] = {"return": {"mean": greedy_return, "std": 5.0}, "kills": {"mean": kills},
+                                      "length": {"mean": 30.0}}
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "summary.json").write_text(json.dumps(s))
+        return str(tmp_path / run)
+
+    runs = [summary("arm_seed0", 0, 100.0, 1.0), summary("arm_seed1", 1, 300.0, 3.0),
+            summary("other_seed0", 0, 0.0, 0.0, evaluated=False)]
+    table = subprocess.run([sys.executable, str(EXPERIMENTS / "table.py"), *runs[:2]],
+                           capture_output=True, text=True, check=True).stdout.strip().splitlines()
+    assert table[-1] == "| arm | 2 | 1,000 | 2.00 ± 1.41 | s0: 1.00, s1: 3.00 | 200.00 ± 141.42 | 2.00 ± 1.41 | 100 | 10.0 |"
+    rows = subprocess.run([sys.executable, str(EXPERIMENTS / "table.py"), "--runs", *runs],
+                          capture_output=True, text=True, check=True).stdout.strip().splitlines()
+    assert rows[2:] == ["| `arm_seed0` | 1,234 | 100 | 100.00 ± 5.00 | 1.00 | 30.0 | 50.0 |",
+                        "| `arm_seed1` | 1,234 | 101 | 300.00 ± 5.00 | 3.00 | 30.0 | 51.0 |",
+                        "| `other_seed0` | 1,234 | 100 | - | - | - | 50.0 |"]
 
 
 def test_constant_policy_plays_each_skill_on_the_real_engine():
