@@ -21,16 +21,20 @@ def mean_std(values: list[float]) -> str:
     return f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f}"
 
 
+def summaries(paths: list[str]):
+    """(folder, summary) for each folder that holds a summary.json, in the order given."""
+    for path in paths:
+        summary_path = Path(path) / "summary.json"
+        if summary_path.exists():
+            yield Path(path), json.loads(summary_path.read_text())
+
+
 def runs_table(paths: list[str]) -> None:
     """One row per run folder with a summary.json, in the order given."""
     print("| run | episodes | wall time (s) | greedy return (mean ± std) | greedy kills | greedy episode length "
           "| training return, last 100 episodes |")
     print("|---|---|---|---|---|---|---|")
-    for path in paths:
-        summary_path = Path(path) / "summary.json"
-        if not summary_path.exists():
-            continue
-        s = json.loads(summary_path.read_text())
+    for _, s in summaries(paths):
         greedy = s.get("greedy_evaluation")
         evaluated = (f"{greedy['return']['mean']:.2f} ± {greedy['return']['std']:.2f} | {greedy['kills']['mean']:.2f} "
                      f"| {greedy['length']['mean']:.1f}") if greedy else "- | - | -"
@@ -42,10 +46,8 @@ def main(paths: list[str]) -> None:
     if paths[:1] == ["--runs"]:
         return runs_table(paths[1:])
     groups = defaultdict(list)
-    for path in paths:
-        summary_path = Path(path) / "summary.json"
-        if summary_path.exists():
-            groups[re.sub(r"_seed\d+$", "", Path(path).name)].append(json.loads(summary_path.read_text()))
+    for folder, s in summaries(paths):
+        groups[re.sub(r"_seed\d+$", "", folder.name)].append(s)
     print("| configuration | seeds | agent steps | greedy kills (20 ep.), mean ± sample std over seeds | per seed | greedy return "
           "| kills, last 100 training episodes | wall time per run (s) | agent steps/s |")
     print("|---|---|---|---|---|---|---|---|---|")
