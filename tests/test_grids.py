@@ -1,6 +1,6 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
-deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made, a
-run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget;
+deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made,
+every training a lane starts composes and validates, a run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget;
 corridor.py, which reads where a run's Deadly Corridor episodes end; table.py's rows; and constant_policy.py, the floor of a policy that
 learns nothing."""
 
@@ -31,6 +31,33 @@ def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
     valid = LANES.get(script, "A|B")
     assert out.stderr.strip().splitlines() == [f"usage: bash {EXPERIMENTS / script} {valid} (got lane '{''.join(lane)}')"]
     assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
+
+
+@pytest.mark.parametrize("script", GRIDS)
+def test_every_run_of_every_lane_composes_and_validates(script, tmp_path):
+    """Each training a grid starts (every lane, with a ``python`` that records its arguments and fails, so that nothing
+    trains) composes and passes the trainer's own checks: an arm with a misspelt override fails here, not after the
+    lane's earlier runs have trained for hours."""
+    from dacan_jax import config as config_lib
+    from dacan_jax.train import check_composition, prepare_argv
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
+    (bin_dir / "python").chmod(0o755)
+    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
+           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+    env.pop("ARMS", None), env.pop("SEEDS", None)
+    for lane in LANES.get(script, "A|B").split("|"):
+        out = subprocess.run(["bash", str(EXPERIMENTS / script), lane], capture_output=True, text=True, env=env)
+        assert out.returncode in (0, 1) and "usage:" not in out.stderr, out.stderr  # 1: the last (fake) training failed
+    trainings = [line.split()[2:] for line in (tmp_path / "calls").read_text().splitlines()
+                 if line.startswith("-m dacan_jax.train ")]
+    assert len(trainings) >= 4
+    jobs = {tuple(a for a in args if not a.startswith(("hydra.run.dir=", "seed="))) for args in trainings}
+    for job in sorted(jobs):
+        cfg = check_composition(prepare_argv(list(job)))
+        config_lib.validate(cfg)  # raises ValueError naming the bad value
 
 
 def run_lane(tmp_path, budget, runs):
