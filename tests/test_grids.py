@@ -1,8 +1,8 @@
 """The experiment grids under experiments/ (fig3.sh, fig4.sh, platform.sh, deadly_corridor_ablation.sh,
 deadly_corridor_combined.sh, deadly_corridor_200k.sh): a bad lane is one line and exit 2 before any folder is made,
-every training a lane starts composes and validates, a run with a summary is skipped without starting Python, and one with a checkpoint resumes to the lane's budget;
-corridor.py, which reads where a run's Deadly Corridor episodes end; table.py's rows; and constant_policy.py, the floor of a policy that
-learns nothing."""
+every training a lane starts composes and validates, a run with a summary is skipped without starting Python, and one
+with a checkpoint resumes to the lane's budget; corridor.py, which reads where a run's Deadly Corridor episodes end;
+table.py's rows; and constant_policy.py, the floor of a policy that learns nothing."""
 
 import csv
 import json
