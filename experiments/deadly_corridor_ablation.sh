@@ -56,7 +56,10 @@ run "kill_reward_100_lr_1e-3_seed$seed" agent=dacan env.kill_reward=100 agent.cr
 # so the same tanh output and exploration noise (scale 0.2) move the aim half as far; DDQN's turn table (up to 8
 # degrees) does not fit under it and DACAN does not use it.
 run "kill_reward_100_max_turn_5_seed$seed" agent=dacan env.kill_reward=100 env.max_turn_degrees=5 env.discretised_turns=null "seed=$seed"
+# DrQ's random shift (pad 4, per sample, of s and s' inside update_step) on the kill reward: the shift_augmentation arm
+# on today's default, at the same cost an update.
+run "kill_reward_100_shift_seed$seed" agent=dacan env.kill_reward=100 agent.augmentation=shift "seed=$seed"
 # DrQ's recipe (Kostrikov et al. 2020): the random shift of the shift_augmentation arm together with the higher
-# replay ratio of train_freq_2 (an update every 2 agent steps), which the augmentation is what lets a pixel critic
-# fit without overfitting; each alone, on the default without the kill reward, did not rise above it.
+# replay ratio of train_freq_2 (an update every 2 agent steps), which the augmentation lets a pixel critic take
+# without overfitting; each alone, on the default without the kill reward, did not rise above it.
 run "kill_reward_100_shift_train_freq_2_seed$seed" agent=dacan env.kill_reward=100 agent.augmentation=shift train.train_freq=2 "seed=$seed"
