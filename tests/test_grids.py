@@ -33,6 +33,18 @@ def test_a_bad_lane_is_one_line_and_makes_nothing(script, lane, tmp_path):
     assert not (tmp_path / "runs").exists() and not (tmp_path / "results").exists()
 
 
+def recording_python(tmp_path):
+    """The environment for a grid script whose ``python`` appends its arguments to ``tmp_path/calls`` and fails, so
+    that nothing trains, with RUNS and RESULTS under ``tmp_path`` and no ARMS or SEEDS from the caller's shell."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
+    (bin_dir / "python").chmod(0o755)
+    inherited = {k: v for k, v in os.environ.items() if k not in ("ARMS", "SEEDS")}
+    return {**inherited, "PATH": f"{bin_dir}:{os.environ['PATH']}",
+            "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
+
+
 @pytest.mark.parametrize("script", GRIDS)
 def test_every_run_of_every_lane_composes_and_validates(script, tmp_path):
     """Each training a grid starts (every lane, with a ``python`` that records its arguments and fails, so that nothing
@@ -41,13 +53,7 @@ def test_every_run_of_every_lane_composes_and_validates(script, tmp_path):
     from dacan_jax import config as config_lib
     from dacan_jax.train import check_composition, prepare_argv
 
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
-    (bin_dir / "python").chmod(0o755)
-    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
-           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
-    env.pop("ARMS", None), env.pop("SEEDS", None)
+    env = recording_python(tmp_path)
     for lane in LANES.get(script, "A|B").split("|"):
         out = subprocess.run(["bash", str(EXPERIMENTS / script), lane], capture_output=True, text=True, env=env)
         assert out.returncode in (0, 1) and "usage:" not in out.stderr, out.stderr  # 1: the last (fake) training failed
@@ -63,15 +69,10 @@ def test_every_run_of_every_lane_composes_and_validates(script, tmp_path):
 def run_lane(tmp_path, budget, runs):
     """``runs`` (lane.sh's ``run`` lines) in lane A of a probe grid, with a ``python`` that records its arguments and
     fails, so that nothing trains; returns the shell's output and the recorded calls."""
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    (bin_dir / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\nexit 1\n')
-    (bin_dir / "python").chmod(0o755)
     script = (f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=({budget}); '
               f'grid probe_grid A; {runs}')
-    env = {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}",
-           "RUNS": str(tmp_path / "runs"), "RESULTS": str(tmp_path / "results")}
-    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
+    out = subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=recording_python(tmp_path),
+                         cwd=tmp_path)
     calls = tmp_path / "calls"
     return out, calls.read_text().splitlines() if calls.exists() else []
 
