@@ -63,3 +63,7 @@ run "kill_reward_100_shift_seed$seed" agent=dacan env.kill_reward=100 agent.augm
 # replay ratio of train_freq_2 (an update every 2 agent steps), which the augmentation lets a pixel critic take
 # without overfitting; each alone, on the default without the kill reward, did not rise above it.
 run "kill_reward_100_shift_train_freq_2_seed$seed" agent=dacan env.kill_reward=100 agent.augmentation=shift train.train_freq=2 "seed=$seed"
+# Finer aim in training: the turn's exploration noise (simplex, scale 0.2: ~8 degrees an agent step, drifting over
+# ~10 steps) falls linearly to a tenth of it over 20,000 updates (by agent step 85,000 of 100,000), against monsters
+# a few degrees wide down the corridor that die to one hit (in scripted episodes each kill took one: HITCOUNT = KILLCOUNT).
+run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=20000 agent.noise_final_fraction=0.1 "seed=$seed"
