@@ -9,8 +9,10 @@
 # kill_reward_300 arm. Lane F: turn, walk and strafe as three continuous actions on the kill reward that
 # experiment=deadly_corridor pays since lane C (`experiment=deadly_corridor_continuous env.kill_reward=100`): lane B on
 # the current default. Lane G: gamma 0.995 on that kill reward (`env.kill_reward=100 agent.gamma=0.995`), the
-# ablation's kill_reward_100_gamma_0.995 arm.
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G), each in the background. As the other grids, a run
+# ablation's kill_reward_100_gamma_0.995 arm. Lane H: the turn's exploration noise decayed to a tenth over 20,000
+# updates on that kill reward (the ablation's kill_reward_100_noise_decay arm, the same overrides, so that with RUNS
+# its folder each seed goes on from its 100,000-step run; at 0.1x from agent step 85,000 on).
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -20,7 +22,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F G"
+LANES="A B C D E F G H"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -34,5 +36,6 @@ for seed in ${SEEDS:-0 1 2}; do
     E) EXPERIMENT=deadly_corridor run "kill_reward_300_seed$seed" agent=dacan env.kill_reward=300 "seed=$seed" ;;
     F) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_kill_reward_seed$seed" agent=dacan env.kill_reward=100 "seed=$seed" ;;
     G) EXPERIMENT=deadly_corridor run "kill_reward_100_gamma_0.995_seed$seed" agent=dacan env.kill_reward=100 agent.gamma=0.995 "seed=$seed" ;;
+    H) EXPERIMENT=deadly_corridor run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=20000 agent.noise_final_fraction=0.1 "seed=$seed" ;;
   esac
 done
