@@ -67,3 +67,6 @@ run "kill_reward_100_shift_train_freq_2_seed$seed" agent=dacan env.kill_reward=1
 # ~10 steps) falls linearly to a tenth of it over 20,000 updates (by agent step 85,000 of 100,000), against monsters
 # a few degrees wide down the corridor that die to one hit (in scripted episodes each kill took one: HITCOUNT = KILLCOUNT).
 run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=20000 agent.noise_final_fraction=0.1 "seed=$seed"
+# The same decay, four times as fast: to a tenth over 5,000 updates (by agent step 25,000), so that three quarters of
+# the run explore at ~0.8 degrees an agent step; the step that tells whether less turn noise, sooner, aims better.
+run "kill_reward_100_noise_decay_5000_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=5000 agent.noise_final_fraction=0.1 "seed=$seed"

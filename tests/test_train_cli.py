@@ -482,8 +482,8 @@ def test_an_offline_wandb_run_writes_its_files_and_resuming_reuses_its_id(tmp_pa
 
 @pytest.mark.parametrize("policy, min_kills", [("deadly_corridor", 1), ("defend_the_center", 5)])
 def test_the_committed_policies_play_with_no_training(tmp_path, policy, min_kills):
-    """``experiments/policies/<policy>.npz``: DACAN's best run of figure 3 and of figure 4, played by name, as a
-    fresh clone would; an untrained policy kills about one monster on Defend The Center."""
+    """``experiments/policies/<policy>.npz``: DACAN's default at 200,000 steps on Deadly Corridor and figure 4's
+    best run, played by name, as a fresh clone would; an untrained policy kills about one monster on Defend The Center."""
     result = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"policy={policy}", "episodes=1",
                              f"out={tmp_path}"], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
