@@ -70,3 +70,7 @@ run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agen
 # The same decay, four times as fast: to a tenth over 5,000 updates (by agent step 25,000), so that three quarters of
 # the run explore at ~0.8 degrees an agent step; the step that tells whether less turn noise, sooner, aims better.
 run "kill_reward_100_noise_decay_5000_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=5000 agent.noise_final_fraction=0.1 "seed=$seed"
+# The turn's maximum doubled to 20 degrees a tic (80 an agent step at frame skip 4), the other side of
+# kill_reward_100_max_turn_5 (261.26 on seed 0 against the kill reward's 401.28): the same tanh output and noise turn
+# twice as far, to face a monster beside the player in one agent step; DDQN's turn table (up to 8 degrees) fits under it.
+run "kill_reward_100_max_turn_20_seed$seed" agent=dacan env.kill_reward=100 env.max_turn_degrees=20 "seed=$seed"
