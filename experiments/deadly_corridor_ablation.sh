@@ -74,3 +74,7 @@ run "kill_reward_100_noise_decay_5000_seed$seed" agent=dacan env.kill_reward=100
 # kill_reward_100_max_turn_5 (261.26 on seed 0 against the kill reward's 401.28): the same tanh output and noise turn
 # twice as far, to face a monster beside the player in one agent step; DDQN's turn table (up to 8 degrees) fits under it.
 run "kill_reward_100_max_turn_20_seed$seed" agent=dacan env.kill_reward=100 env.max_turn_degrees=20 "seed=$seed"
+# The critic's trunk (DrQ-v2's Linear -> LayerNorm -> tanh that the state's 1,568 features pass before a_c joins) at
+# 256 wide in place of 50: Deadly Corridor's frames hold six monsters, walls and the vest where Defend The Center's
+# hold a ring of them; the actors read the shared torso, not the trunk, so only the critic widens.
+run "kill_reward_100_critic_trunk_256_seed$seed" agent=dacan env.kill_reward=100 agent.critic_trunk=256 "seed=$seed"
