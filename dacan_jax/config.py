@@ -100,6 +100,11 @@ class TrainConf:
     overlap: bool = False  # act on parameters one update old while the newest update runs
     # Updates with a non-finite loss or gradient are not applied; this many in a row stop the run.
     max_nonfinite_updates: int = 20
+    # Every this many agent steps (0: never), eval_episodes greedy episodes on validation engine seeds
+    # (dacan_jax.loop.VALIDATION_SEED + i, apart from evaluate's 10000 + i): an "eval" row in metrics.csv, and
+    # RUN_DIR/best/ keeps the checkpoint whose validation mean is highest so far (evaluate checkpoint=best).
+    eval_every_steps: int = 0
+    eval_episodes: int = 10
 
 
 @dataclass
@@ -208,6 +213,10 @@ def validate(cfg: Config) -> None:
                         ("train.max_nonfinite_updates", t.max_nonfinite_updates)):
         if value < 1:
             raise ValueError(f"{name}={value}; it must be a positive integer")
+    if t.eval_every_steps < 0:
+        raise ValueError(f"train.eval_every_steps={t.eval_every_steps}; it must be >= 0 (0: no evaluation in training)")
+    if t.eval_episodes < 1:
+        raise ValueError(f"train.eval_episodes={t.eval_episodes}; it must be a positive integer")
     if t.total_episodes is not None and t.total_episodes < 1:
         raise ValueError(f"train.total_episodes={t.total_episodes}; it must be a positive integer (or null: no episode budget)")
     if cfg.seed < 0:

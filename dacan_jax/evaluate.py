@@ -2,8 +2,10 @@
 file: ``python -m dacan_jax.evaluate policy=NAME episodes=N [video=true] [out=DIR]``.
 
 Plays ``episodes`` episodes with the greedy policy (argmax discrete action, continuous actions
-without noise) from the newest checkpoint of the run, or from ``checkpoint=STEP``; prints mean,
-std, min and max of return and kills and writes them to ``RUN_DIR/evaluation/step_<STEP>.json``.
+without noise) from the newest checkpoint of the run, from ``checkpoint=STEP``, or from ``checkpoint=best`` (the
+checkpoint that the run's evaluations in training rated highest, ``RUN_DIR/best/``, with ``train.eval_every_steps``);
+prints mean, std, min and max of return and kills and writes them to ``RUN_DIR/evaluation/step_<STEP>.json``
+(``best_step_<STEP>.json`` for the best).
 ``video=true`` also writes the first episode, from the engine's own screen, to
 ``RUN_DIR/evaluation/step_<STEP>.mp4`` (a ``.gif`` with ``video_format=gif``). ``doom_skill=K`` plays the episodes
 at Doom's skill K (1-5) in place of the run's own, into ``step_<STEP>_skill<K>.json`` (and ``.mp4``).
@@ -55,7 +57,8 @@ def parse_args(argv: list[str]) -> dict:
         raise UsageError("checkpoint= goes with run=, not with policy= (a policy file holds one checkpoint)")
     if args["run"] and args["out"] is not None:
         raise UsageError("out= goes with policy=; a run's evaluation is written into RUN_DIR/evaluation/")
-    for key in ("episodes", "seed") + tuple(k for k in ("checkpoint", "doom_skill") if args[k] is not None):
+    numeric = ("checkpoint",) if args["checkpoint"] not in (None, "best") else ()
+    for key in ("episodes", "seed") + tuple(k for k in numeric + ("doom_skill",) if args[k] is not None):
         try:
             args[key] = int(args[key])
         except ValueError:
@@ -86,8 +89,9 @@ def load_config(run_dir: Path):
     return OmegaConf.merge(OmegaConf.structured(Config), OmegaConf.load(path))
 
 
-def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
-    """Build the run's agent and restore its state from checkpoint ``step`` (default: the newest).
+def load_run(run_dir: str | Path, step: int | str | None = None) -> LoadedRun:
+    """Build the run's agent and restore its state from checkpoint ``step`` (default: the newest; ``"best"``: the
+    one in ``RUN_DIR/best/``, the highest of the evaluations in training).
 
     The replay buffer is not loaded. Usable from a notebook: ``load_run("runs/...").state``.
     """
@@ -99,6 +103,8 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
     from dacan_jax.envs.factory import environment
 
     run_dir = Path(run_dir).resolve()
+    if step == "best":
+        return load_best(run_dir)
     steps = checkpoint_steps(run_dir)
     if not steps:
         raise UsageError(f"run={str(run_dir)!r} has no checkpoint (expected {run_dir / 'checkpoints'}/<step>/)")
@@ -117,6 +123,30 @@ def load_run(run_dir: str | Path, step: int | None = None) -> LoadedRun:
         state, meta = checkpointer.restore(template, buffer=None, step=step)
     except Exception as error:
         raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints' / str(step)}: {type(error).__name__}: "
+                         f"{str(error).splitlines()[0] if str(error) else ''}") from None
+    return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
+
+
+def load_best(run_dir: Path) -> LoadedRun:
+    """The run's agent with the state of ``RUN_DIR/best/<step>/`` (:func:`load_run` with ``step="best"``)."""
+    import jax
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.agents import make
+    from dacan_jax.checkpointing import Checkpointer
+    from dacan_jax.envs.factory import environment
+
+    directory = run_dir / "best"
+    steps = sorted(int(p.name) for p in directory.iterdir() if p.name.isdigit()) if directory.is_dir() else []
+    if not steps:
+        raise UsageError(f"checkpoint=best: {directory} holds no checkpoint (a run saves one with train.eval_every_steps > 0)")
+    cfg = load_config(run_dir)
+    agent = make(cfg.agent.name, environment(cfg.env, cfg.seed).spec, config_lib.to_agent_config(cfg.agent))
+    template = jax.jit(agent.init)(jax.random.key(0))
+    try:
+        state, meta = Checkpointer(directory, keep=1, save_buffer=False).restore(template, buffer=None, step=steps[-1])
+    except Exception as error:
+        raise UsageError(f"cannot restore the checkpoint in {directory / str(steps[-1])}: {type(error).__name__}: "
                          f"{str(error).splitlines()[0] if str(error) else ''}") from None
     return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
 
@@ -177,7 +207,8 @@ def evaluate(args: dict, signals=None) -> int:
         run_dir = Path(args["run"]).resolve()
         run = load_run(run_dir, args["checkpoint"])
         out_dir = run_dir / "evaluation"
-        json_path, video_path = out_dir / f"step_{run.step}.json", out_dir / f"step_{run.step}.{args['video_format']}"
+        stem = f"{'best_' if args['checkpoint'] == 'best' else ''}step_{run.step}"
+        json_path, video_path = out_dir / f"{stem}.json", out_dir / f"{stem}.{args['video_format']}"
         where, name = run_dir, run_dir.name
     described, skill = environment(run.config.env, args["seed"]), args["doom_skill"]
     if skill is not None:
@@ -188,7 +219,8 @@ def evaluate(args: dict, signals=None) -> int:
         described = environment(env_conf, args["seed"])  # no engine starts here
         json_path = json_path.with_name(f"{json_path.stem}_skill{skill}.json")
         video_path = video_path.with_name(f"{video_path.stem}_skill{skill}{video_path.suffix}")
-    print(f"evaluating {run.config.agent.name} on {described.name} from {where} at step {run.step}, "
+    which = "the best checkpoint, " if args["checkpoint"] == "best" else ""
+    print(f"evaluating {run.config.agent.name} on {described.name} from {where} at {which}step {run.step}, "
           f"{args['episodes']} greedy episodes" + (f" at Doom's skill {skill}" if skill is not None else ""), flush=True)
     # ViZDoom renders its own screen; a gymnasium environment renders only when a video is asked for.
     render_mode = "rgb_array" if described.vizdoom or args["video"] else None
@@ -206,7 +238,8 @@ def evaluate(args: dict, signals=None) -> int:
     finally:
         env.close()
     # Paths relative to the run directory, so that the file means the same on any machine.
-    summary = {("policy" if args["policy"] else "run"): name, "checkpoint_step": run.step, "seed": args["seed"],
+    best = {"checkpoint": "best", "validation_return": run.meta.get("eval_return")} if args["checkpoint"] == "best" else {}
+    summary = {("policy" if args["policy"] else "run"): name, "checkpoint_step": run.step, **best, "seed": args["seed"],
                **({"doom_skill": skill} if skill is not None else {}), **summarise(results), "per_episode": results}
     out_dir.mkdir(parents=True, exist_ok=True)
     if args["video"]:

@@ -385,7 +385,13 @@ def collect_and_learn(env: gym.Env, agent: Agent, state: Any, buffer, seed: int,
     return run_loop(SingleEnv(env), agent, learner, buffer, SeedStreams(seed), schedule, callbacks)
 
 
-def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000,
+# The engine seeds of greedy episodes: evaluate plays episode i on TEST_SEED + i; the evaluations in training
+# (train.eval_every_steps) play VALIDATION_SEED + i, so that the checkpoint they pick is tested on other episodes.
+TEST_SEED = 10_000
+VALIDATION_SEED = 20_000
+
+
+def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = TEST_SEED,
                     record_first: bool = False, check_stop: Callable[[], None] | None = None
                     ) -> tuple[list[dict], list[np.ndarray]]:
     """Run ``episodes`` episodes of the greedy policy (no noise, argmax discrete action).
@@ -419,7 +425,7 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
     return results, frames
 
 
-def evaluate_greedy(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = 10_000) -> np.ndarray:
+def evaluate_greedy(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = TEST_SEED) -> np.ndarray:
     """Returns of ``episodes`` episodes of the greedy policy."""
     results, _ = greedy_episodes(env, agent, state, episodes, seed)
     return np.asarray([r["return"] for r in results])

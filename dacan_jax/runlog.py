@@ -23,6 +23,7 @@ CSV_FIELDS = (
     "observed_return_mean", "engine_restarts", "skipped_updates",
     "position_x", "position_y",  # ViZDoom: where the player was when the episode ended (map units)
     "doom_skill",  # ViZDoom: the skill level the episode played (env.skill_curriculum)
+    "return_std",  # eval rows (train.eval_every_steps): the greedy returns' standard deviation; return is their mean
 )
 # Each agent reports the ones it has (DDQN: critic_loss, q_mean, epsilon; DACAN: no epsilon; ...).
 LOGGED_METRICS = ("critic_loss", "continuous_actor_loss", "discrete_actor_loss", "discrete_q_loss", "q_mean",
@@ -170,7 +171,9 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     with open(csv_path) as f:
-        rows = [r for r in csv.DictReader(f) if r["kind"] == "episode"]
+        every = list(csv.DictReader(f))
+    rows = [r for r in every if r["kind"] == "episode"]
+    evals = [r for r in every if r["kind"] == "eval"]  # train.eval_every_steps: greedy means on the validation seeds
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     if rows:
         steps = np.array([float(r["step"]) for r in rows])
@@ -180,6 +183,9 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str) -> None:
             window = min(100, len(values))
             smooth = np.convolve(values, np.ones(window) / window, mode="valid")
             ax.plot(steps[window - 1 :], smooth, label=f"mean of last {window}")
+            if evals and any(r[key] for r in evals):
+                ax.plot([float(r["step"]) for r in evals], [float(r[key] or "nan") for r in evals], "o-", color="black",
+                        markersize=4, label="greedy, validation seeds")
             ax.set_xlabel("agent steps")
             ax.set_ylabel(key)
             ax.legend()

@@ -226,7 +226,10 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
             meta["restored_step"] = step
             print(f"resuming {run_dir} from checkpoint step {step}, writing on into it", flush=True)
         record_provenance(run_dir, streams.version, int(meta["env_step"]))
-        return run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming, streams)
+        from dacan_jax.loop import VALIDATION_SEED
+
+        return run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming, streams,
+                            make_eval_env=lambda: env.make(VALIDATION_SEED))
     finally:
         if envs is not None:
             envs.close()
@@ -236,9 +239,10 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
 
 
 def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming: bool = False,
-                 streams: SeedStreams | None = None) -> int:
+                 streams: SeedStreams | None = None, make_eval_env=None) -> int:
     """:func:`dacan_jax.loop.run_loop` with the trainer's callbacks: the run log, the diagnostics,
-    the non-finite watch, periodic checkpoints, the progress bar and the stop signals.
+    the non-finite watch, periodic checkpoints, the evaluations in training (``train.eval_every_steps``, on the
+    engine that ``make_eval_env()`` makes at the first), the progress bar and the stop signals.
 
     A stop signal ends the loop after the current step with a checkpoint (exit 130 / 143); a
     checkpoint that cannot be written is a warning and is tried again at the next interval."""
@@ -247,7 +251,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     from dacan_jax import faults
     from dacan_jax.envs.factory import env_name
     from dacan_jax.faults import NonFiniteUpdates, NonFiniteWatch
-    from dacan_jax.loop import Callbacks, Learner, Position, Schedule, run_loop
+    from dacan_jax.loop import VALIDATION_SEED, Callbacks, Learner, Position, Schedule, greedy_episodes, run_loop
 
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                TextColumn("{task.fields[info]}"), TimeRemainingColumn())
@@ -344,10 +348,54 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         if not sys.stdout.isatty():
             print(line, flush=True)
 
+    eval_every, eval_episodes = int(cfg.train.get("eval_every_steps", 0)), int(cfg.train.get("eval_episodes", 10))
+    best = Best(run_dir / "best", position.step if resuming else 0) if eval_every else None
+    validation = {"env": None, "next": (position.step // eval_every + 1) * eval_every if eval_every else None}
+
+    def check_eval_stop() -> None:
+        if signals.requested is not None:
+            raise EvaluationStopped
+
+    def evaluate_in_training(step: int) -> None:
+        """``eval_episodes`` greedy episodes on the validation seeds: an eval row, and best/ when it is the best."""
+        try:
+            # A fresh engine each time, as evaluate plays: an engine replays an episode seed the same way only after
+            # the same episodes before it (its earlier episodes, under other parameters, shift later ones a little).
+            validation["env"] = make_eval_env()
+            results, _ = greedy_episodes(validation["env"], agent, learner.state, eval_episodes, seed=VALIDATION_SEED,
+                                         check_stop=check_eval_stop)
+        except EvaluationStopped:
+            return  # the loop stops after this step, with a checkpoint; the evaluation is not logged
+        except faults.EngineFailure as error:
+            print(f"warning: no evaluation at step {step} ({error}); training goes on", file=sys.stderr, flush=True)
+            return
+        finally:
+            if validation["env"] is not None:
+                validation["env"].close()
+                validation["env"] = None
+        returns = np.array([r["return"] for r in results], float)
+        kills = [r["kills"] for r in results if "kills" in r]
+        log.write(kind="eval", step=step, wall_time=wall(), **{"return": float(returns.mean())},
+                  return_std=float(returns.std()), kills=float(np.mean(kills)) if kills else None,
+                  length=float(np.mean([r["length"] for r in results])))
+        counters = {"env_step": step, "episodes": position.episodes, "wall_time": wall(), "seeding": streams.version,
+                    "eval_return": float(returns.mean()), "eval_episodes": eval_episodes, "eval_seed": VALIDATION_SEED}
+        saved_best = best.offer(step, float(returns.mean()), learner.state, counters, signals)
+        line = (f"eval at step {step}: greedy return {returns.mean():.2f} +- {returns.std():.2f} over {eval_episodes} "
+                f"episodes" + (f", kills {np.mean(kills):.2f}" if kills else "") +
+                ("; the best so far, saved in best/" if saved_best else f"; the best is {best.value:.2f} at step {best.step}"))
+        if sys.stdout.isatty():
+            progress.console.print(line)
+        else:
+            print(line, flush=True)
+
     by_episodes = schedule.total_episodes is not None  # the bar counts what the budget counts
 
     def on_step(step: int) -> None:
         progress.update(task, completed=position.episodes if by_episodes else step)
+        if eval_every and step >= validation["next"]:
+            validation["next"] = (step // eval_every + 1) * eval_every
+            evaluate_in_training(step)
 
     callbacks = Callbacks(on_action=diagnostics.on_action, on_episode=on_episode, on_update=watch.push, on_log=on_log,
                           on_checkpoint=save, on_step=on_step,
@@ -365,6 +413,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         raise RunFailed(f"{error}; stopped at step {position.step} without saving; {newest_checkpoint()}") from None
     finally:
         log.close()
+        if validation["env"] is not None:
+            validation["env"].close()
     step, episodes = position.step, position.episodes
     if result.failure is not None:
         failure = result.failure if result.state_is_sound else f"{result.failure} ({watch.skipped} updates skipped as non-finite)"
@@ -376,9 +426,52 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     kills = f", mean kills {np.mean(recent_kills):.2f}" if recent_kills else ""
     print(f"done: {step} steps, {episodes} episodes, {wall():.0f}s; mean return of the last {len(recent_returns)} "
           f"episodes {np.mean(recent_returns or [float('nan')]):.3f}{kills}", flush=True)
+    if best is not None and best.step is not None:
+        print(f"best validation return {best.value:.2f} at step {best.step}: {run_dir / 'best' / str(best.step)} "
+              f"(python -m dacan_jax.evaluate run=RUN_DIR checkpoint=best)", flush=True)
     if not final_saved:
         raise RunFailed(f"the final checkpoint (step {step}) could not be written; {newest_checkpoint()}")
     return faults.exit_code(signals.requested) if result.stopped else 0
+
+
+class EvaluationStopped(Exception):
+    """A stop signal arrived during an evaluation in training: it is not finished, the loop stops."""
+
+
+class Best:
+    """``RUN_DIR/best/<step>/``: the checkpoint (no replay buffer) whose validation mean is the highest so far, with
+    that mean in its counters (``eval_return``). Resumed from step ``resume_step``, a best saved after it is removed:
+    the resumed run replays those steps, as its metrics.csv does."""
+
+    def __init__(self, directory: Path, resume_step: int):
+        import json
+        import shutil
+
+        self.directory, self.value, self.step, self.checkpointer = directory, float("-inf"), None, None
+        for path in sorted(directory.glob("[0-9]*")) if directory.is_dir() else []:
+            if not path.name.isdigit():
+                continue
+            if int(path.name) > resume_step:
+                shutil.rmtree(path, ignore_errors=True)
+                continue
+            try:
+                value = float(json.loads((path / "meta" / "metadata").read_text())["eval_return"])
+            except (OSError, ValueError, KeyError):
+                continue
+            if value > self.value:
+                self.value, self.step = value, int(path.name)
+
+    def offer(self, step: int, value: float, state, counters: dict, signals) -> bool:
+        """Save ``state`` as the best when ``value`` beats the best so far; True when it was saved."""
+        if not value > self.value:
+            return False
+        if self.checkpointer is None:
+            self.checkpointer = Checkpointer(self.directory, keep=1, save_buffer=False)
+        with signals.deferred():
+            if not self.checkpointer.try_save(step, state, None, counters):
+                return False
+        self.value, self.step = value, step
+        return True
 
 
 def main(signals=None) -> int:

@@ -29,5 +29,8 @@ run() {
   else
     python -m dacan_jax.train "experiment=$EXPERIMENT" "$@" "${BUDGET[@]}" "hydra.run.dir=$dir" || return
   fi
-  python -m dacan_jax.evaluate "run=$dir" "episodes=$EVAL_EPISODES" && python experiments/summarise.py "$dir" "$name" "$RESULTS"
+  python -m dacan_jax.evaluate "run=$dir" "episodes=$EVAL_EPISODES" || return
+  # a run with evaluations in training (train.eval_every_steps) also plays the checkpoint they rated best
+  if [ -d "$dir/best" ]; then python -m dacan_jax.evaluate "run=$dir" checkpoint=best "episodes=$EVAL_EPISODES" || return; fi
+  python experiments/summarise.py "$dir" "$name" "$RESULTS"
 }

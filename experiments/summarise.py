@@ -2,7 +2,7 @@
 (``OUT/<name>/`` instead where given).
 
 Copies the run's ``metrics.csv``, ``learning_curve.png``, composed config and the newest evaluation (JSON and
-video, if any), and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
+video, if any; and ``evaluation_best.json``, the best checkpoint's, for a run with ``train.eval_every_steps``), and writes ``summary.json`` with the numbers the notes report: agent steps, episodes, wall time, agent
 steps per second (wall clock, including start-up, evaluation-free), and mean return and kills over the
 last 100 training episodes (with exploration noise).
 """
@@ -67,6 +67,12 @@ def main() -> None:
         for video in (evaluations[-1].with_suffix(".mp4"), evaluations[-1].with_suffix(".gif")):
             if video.exists():
                 shutil.copy(video, out / f"greedy_episode{video.suffix}")
+    best = sorted((run_dir / "evaluation").glob("best_step_*.json"), key=lambda p: int(p.stem.split("_")[2]))
+    if best:  # train.eval_every_steps: the checkpoint its evaluations in training rated best, on evaluate's seeds
+        evaluation = json.loads(best[-1].read_text())
+        summary["best_checkpoint_evaluation"] = {k: evaluation[k] for k in (
+            "checkpoint_step", "validation_return", "episodes", "return", "kills", "length") if k in evaluation}
+        (out / "evaluation_best.json").write_text(json.dumps(evaluation, indent=2) + "\n")
     for source, target in (("metrics.csv", "metrics.csv"), ("learning_curve.png", "learning_curve.png"),
                            (".hydra/config.yaml", "config.yaml")):
         shutil.copy(run_dir / source, out / target)

@@ -114,6 +114,24 @@ def test_a_run_with_a_checkpoint_resumes_to_the_lanes_budget(tmp_path):
     assert calls == [f"-m dacan_jax.train resume={tmp_path / 'runs'}/half_seed0 train.total_steps=200"]
 
 
+def test_a_run_with_a_best_checkpoint_is_evaluated_at_it_too_before_its_summary(tmp_path):
+    """lane.sh's run: where the run folder holds best/ (train.eval_every_steps), the newest checkpoint and then the
+    best one are evaluated, and the summary comes last; with a ``python`` that succeeds, every call is made."""
+    run_dir = tmp_path / "runs" / "evals_seed0"
+    (run_dir / "checkpoints" / "100").mkdir(parents=True)
+    (run_dir / "best" / "60").mkdir(parents=True)
+    env = recording_python(tmp_path)
+    (tmp_path / "bin" / "python").write_text(f'#!/usr/bin/env bash\necho "$*" >> {tmp_path / "calls"}\n')
+    script = f'. {EXPERIMENTS / "lane.sh"}; EXPERIMENT=probe EVAL_EPISODES=3 BUDGET=(train.total_steps=100); ' \
+             f'grid probe_grid A; run evals_seed0 seed=0'
+    subprocess.run(["bash", "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path, check=True)
+    assert (tmp_path / "calls").read_text().splitlines() == [
+        f"-m dacan_jax.train resume={run_dir} train.total_steps=100",
+        f"-m dacan_jax.evaluate run={run_dir} episodes=3",
+        f"-m dacan_jax.evaluate run={run_dir} checkpoint=best episodes=3",
+        f"experiments/summarise.py {run_dir} evals_seed0 {tmp_path / 'results'}"]
+
+
 def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp_path):
     """corridor.py --last 4: of the last four episode rows (the train row and the first episode are not read),
     two died, one reached the vest (return > 1,500), and they ended at x = 150, 450, 450 and 1,250; one

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -60,6 +61,52 @@ def test_tiny_training_run_writes_metrics_checkpoint_and_plot(tiny_run):
     assert (run_dir / ".hydra" / "config.yaml").exists()
     assert f"scenario: {experiment}" in (run_dir / ".hydra" / "config.yaml").read_text()
     assert "done: 300 steps" in result.stdout
+
+
+def test_evaluations_in_training_keep_the_best_checkpoint_and_leave_the_run_as_it_was(tiny_run, tmp_path):
+    """``train.eval_every_steps=100``: the tiny Deadly Corridor run again with greedy evaluations at steps 100, 200
+    and 300 (2 episodes each, on the validation seeds) logs an eval row for each and keeps in ``best/`` the
+    checkpoint of the highest; ``evaluate checkpoint=best`` on those seeds replays that mean. The training episodes are
+    the run's without evaluations, step for step; resumed to 400 steps it evaluates once more."""
+    experiment, plain_dir, plain = tiny_run
+    if experiment != "deadly_corridor":
+        pytest.skip("one scenario is enough")
+    assert plain.returncode == 0, plain.stderr[-2000:]
+    run_dir = tmp_path / "run"
+    result = run_train(f"experiment={experiment}", "train.total_steps=300", "checkpoint.every_steps=200", *TINY,
+                       "train.eval_every_steps=100", "train.eval_episodes=2", f"hydra.run.dir={run_dir}")
+    assert result.returncode == 0, result.stderr[-2000:]
+    rows = read_rows(run_dir)
+    evals = [r for r in rows if r["kind"] == "eval"]
+    assert [int(r["step"]) for r in evals] == [100, 200, 300]
+    assert all(float(r["length"]) > 0 and r["return_std"] != "" for r in evals)
+    episodes = [(r["step"], r["return"], r["kills"]) for r in rows if r["kind"] == "episode"]
+    assert episodes == [(r["step"], r["return"], r["kills"]) for r in read_rows(plain_dir) if r["kind"] == "episode"]
+    best_row = max(evals, key=lambda r: float(r["return"]))  # the first of equal means: a tie saves nothing new
+    best_step = int(best_row["step"])
+    assert sorted(p.name for p in (run_dir / "best").iterdir()) == [str(best_step)]
+    assert f"best validation return {float(best_row['return']):.2f} at step {best_step}" in result.stdout
+    evaluation = subprocess.run([sys.executable, "-m", "dacan_jax.evaluate", f"run={run_dir}", "checkpoint=best",
+                                 "episodes=2", "seed=20000"], capture_output=True, text=True, timeout=300)
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    summary = json.loads((run_dir / "evaluation" / f"best_step_{best_step}.json").read_text())
+    assert summary["checkpoint"] == "best" and summary["checkpoint_step"] == best_step
+    assert summary["return"]["mean"] == pytest.approx(float(best_row["return"]), rel=1e-5)
+    assert summary["validation_return"] == pytest.approx(float(best_row["return"]), rel=1e-5)
+    evaluate_one_episode(run_dir, 300)  # the newest checkpoint's, as a grid's lane evaluates first
+    subprocess.run([sys.executable, str(Path(__file__).parents[1] / "experiments" / "summarise.py"), str(run_dir), "evals", str(tmp_path / "results")],
+                   capture_output=True, text=True, timeout=120, check=True)
+    summarised = json.loads((tmp_path / "results" / "evals" / "summary.json").read_text())
+    assert summarised["greedy_evaluation"]["checkpoint_step"] == 300
+    assert summarised["best_checkpoint_evaluation"]["checkpoint_step"] == best_step
+    assert summarised["best_checkpoint_evaluation"]["return"] == summary["return"]
+
+    result = run_train(f"resume={run_dir}", "train.total_steps=400")
+    assert result.returncode == 0, result.stderr[-2000:]
+    evals = [r for r in read_rows(run_dir) if r["kind"] == "eval"]
+    assert [int(r["step"]) for r in evals] == [100, 200, 300, 400]
+    best_step = int(max(evals, key=lambda r: float(r["return"]))["step"])
+    assert sorted(p.name for p in (run_dir / "best").iterdir()) == [str(best_step)]
 
 
 def video_stream(path) -> str:
@@ -181,6 +228,7 @@ def test_evaluate_at_another_doom_skill_writes_its_own_file(tiny_run):
         (["frames=3"], "unknown argument 'frames=3'; valid: run=..., policy=..., episodes=..."),
         (["policy=x"], "give one of run=RUN_DIR"),
         (["out=somewhere"], "out= goes with policy="),
+        (["checkpoint=best"], "holds no checkpoint (a run saves one with train.eval_every_steps > 0)"),
     ],
 )
 def test_evaluate_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
@@ -285,6 +333,8 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["agent.noise.kind=pink"], "unknown noise kind 'pink'; valid kinds: simplex, gaussian, ou"),
         (["logger=mlflow"], "logger='mlflow'; valid: tensorboard, wandb"),
         (["train.total_episodes=0"], "train.total_episodes=0; it must be a positive integer (or null: no episode budget)"),
+        (["train.eval_every_steps=-1"], "train.eval_every_steps=-1; it must be >= 0 (0: no evaluation in training)"),
+        (["train.eval_episodes=0", "train.eval_every_steps=100"], "train.eval_episodes=0; it must be a positive integer"),
         (["train.total_episodes=-3"], "train.total_episodes=-3; it must be a positive integer (or null: no episode budget)"),
         (["train.total_episodes=2.5"], "train.total_episodes='2.5': Value '2.5' of type 'float' could not be converted to Integer"),
         (["train.total_episodes=x"], "train.total_episodes='x': Value 'x' of type 'str' could not be converted to Integer"),
