@@ -78,3 +78,7 @@ run "kill_reward_100_max_turn_20_seed$seed" agent=dacan env.kill_reward=100 env.
 # 256 wide in place of 50: Deadly Corridor's frames hold six monsters, walls and the vest where Defend The Center's
 # hold a ring of them; the actors read the shared torso, not the trunk, so only the critic widens.
 run "kill_reward_100_critic_trunk_256_seed$seed" agent=dacan env.kill_reward=100 agent.critic_trunk=256 "seed=$seed"
+# kill_reward_100 again with 20 greedy episodes on the validation seeds every 10,000 steps (train.eval_every_steps):
+# the same training step for step, and best/ holds the checkpoint they rate highest, which the lane also evaluates on
+# evaluate's seeds: what picking a run's checkpoint by validation gives over taking its last.
+run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval_every_steps=10000 train.eval_episodes=20 "seed=$seed"
