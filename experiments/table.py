@@ -3,7 +3,9 @@ configuration (the result folder's name without its ``_seedN`` suffix) with the 
 (ddof 1; "-" for one seed) over seeds of the greedy kills and return, the last 100 training episodes' kills, wall time and agent
 steps per second, from each folder's ``summary.json``. ``python experiments/table.py --runs results/GLOB...`` prints one row
 per run instead: its training episodes, wall time, greedy return (mean ± std over its 20 episodes), greedy kills and
-episode length, and the mean return of its last 100 training episodes."""
+episode length, and the mean return of its last 100 training episodes. ``--best`` prints, for each run evaluated in
+training (``train.eval_every_steps``), its last checkpoint's greedy return beside the one its evaluations rated best:
+that checkpoint's step, its validation mean (the seeds the training played) and its greedy return on evaluate's seeds."""
 
 import json
 import re
@@ -42,9 +44,25 @@ def runs_table(paths: list[str]) -> None:
               f"| {s['last_100_episodes']['mean_return']:.1f} |")
 
 
+def best_table(paths: list[str]) -> None:
+    """One row per run folder whose summary.json has a best_checkpoint_evaluation, in the order given."""
+    print("| run | last checkpoint | greedy return (mean ± std) | greedy kills | best checkpoint | validation return "
+          "| its greedy return (mean ± std) | its greedy kills |")
+    print("|---|---|---|---|---|---|---|---|")
+    for _, s in summaries(paths):
+        last, best = s.get("greedy_evaluation"), s.get("best_checkpoint_evaluation")
+        if not (last and best):
+            continue
+        print(f"| `{s['run']}` | {last['checkpoint_step']:,} | {last['return']['mean']:.2f} ± {last['return']['std']:.2f} "
+              f"| {last['kills']['mean']:.2f} | {best['checkpoint_step']:,} | {best['validation_return']:.2f} "
+              f"| {best['return']['mean']:.2f} ± {best['return']['std']:.2f} | {best['kills']['mean']:.2f} |")
+
+
 def main(paths: list[str]) -> None:
     if paths[:1] == ["--runs"]:
         return runs_table(paths[1:])
+    if paths[:1] == ["--best"]:
+        return best_table(paths[1:])
     groups = defaultdict(list)
     for folder, s in summaries(paths):
         groups[re.sub(r"_seed\d+$", "", folder.name)].append(s)

@@ -156,7 +156,8 @@ def test_corridor_reads_deaths_the_vest_and_positions_from_the_last_episodes(tmp
 
 def test_table_averages_seeds_per_arm_and_lists_each_run(tmp_path):
     """table.py: one row per arm (the folder name less _seedN) with the mean and sample std over its seeds;
-    --runs: one row per run, a run without its greedy evaluation shown with dashes."""
+    --runs: one row per run, a run without its greedy evaluation shown with dashes; --best: the runs with a best
+    checkpoint's evaluation, its row beside the last checkpoint's."""
     def summary(run, seed, greedy_return, kills, evaluated=True):
         s = {"run": run, "seed": seed, "agent_steps": 1000, "episodes": 1234, "wall_time_s": 100.0 + seed,
              "agent_steps_per_s": 10.0, "last_100_episodes": {"mean_return": 50.0 + seed, "mean_kills": kills}}
@@ -177,6 +178,14 @@ def test_table_averages_seeds_per_arm_and_lists_each_run(tmp_path):
     assert rows[2:] == ["| `arm_seed0` | 1,234 | 100 | 100.00 ± 5.00 | 1.00 | 30.0 | 50.0 |",
                         "| `arm_seed1` | 1,234 | 101 | 300.00 ± 5.00 | 3.00 | 30.0 | 51.0 |",
                         "| `other_seed0` | 1,234 | 100 | - | - | - | 50.0 |"]
+    with_best = json.loads((tmp_path / "arm_seed1" / "summary.json").read_text())
+    with_best["greedy_evaluation"]["checkpoint_step"] = 1000
+    with_best["best_checkpoint_evaluation"] = {"checkpoint_step": 600, "validation_return": 350.0,
+                                               "return": {"mean": 320.0, "std": 4.0}, "kills": {"mean": 3.5}}
+    (tmp_path / "arm_seed1" / "summary.json").write_text(json.dumps(with_best))
+    best = subprocess.run([sys.executable, str(EXPERIMENTS / "table.py"), "--best", *runs],
+                          capture_output=True, text=True, check=True).stdout.strip().splitlines()
+    assert best[2:] == ["| `arm_seed1` | 1,000 | 300.00 ± 5.00 | 3.00 | 600 | 350.00 | 320.00 ± 4.00 | 3.50 |"]
 
 
 def test_constant_policy_plays_each_skill_on_the_real_engine():
