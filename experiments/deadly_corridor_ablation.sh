@@ -82,3 +82,6 @@ run "kill_reward_100_critic_trunk_256_seed$seed" agent=dacan env.kill_reward=100
 # the same training step for step, and best/ holds the checkpoint they rate highest, which the lane also evaluates on
 # evaluate's seeds: what picking a run's checkpoint by validation gives over taking its last.
 run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval_every_steps=10000 train.eval_episodes=20 "seed=$seed"
+# Eight frames in the state in place of four (32 tics, about 0.9 s, at frame skip 4): the player dies to the monsters
+# it has passed, which leave its 90-degree view within a few agent steps; a longer stack keeps them in the state longer.
+run "kill_reward_100_frame_stack_8_seed$seed" agent=dacan env.kill_reward=100 env.frame_stack=8 "seed=$seed"
