@@ -229,5 +229,27 @@ def record_provenance(run_dir: Path, seeding: int, from_step: int) -> None:
     except (OSError, ValueError):
         entries = []
     entries.append({**code_version(), "seeding": int(seeding), "from_step": int(from_step),
-                    "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")})
+                    "started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                    "machine": machine()})
     path.write_text(json.dumps(entries, indent=2) + "\n")
+
+
+def machine() -> dict:
+    """What ran the code, beside which code: the same commit and seed train bit for bit alike on one kind of CPU,
+    and XLA's CPU kernels can round differently on another (a Deadly Corridor run parted from its twin at its first
+    updates), so a difference between two runs can be read off here. The CPU's model name and widest vector
+    instructions (Linux), its core count, JAX's version and its devices' platform."""
+    import platform
+
+    import jax
+
+    cpu, flags = platform.processor() or None, set()
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        cpu = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")), cpu)
+        flags = set(next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), []))
+    except OSError:
+        pass
+    vector = next((isa for isa in ("avx512f", "avx2", "avx") if isa in flags), None)  # the widest XLA can use
+    return {"cpu": cpu, "vector_isa": vector, "cores": os.cpu_count(), "jax": jax.__version__,
+            "platform": jax.default_backend()}

@@ -368,6 +368,8 @@ def test_an_episode_budget_stops_at_its_nth_episode_with_a_checkpoint_and_a_resu
         assert float(r["return"]) == pytest.approx(float(r["position_x"]) - 100 * dead, abs=0.01), r
     provenance = json.loads((run_dir / "provenance.json").read_text())
     assert len(provenance) == 1 and provenance[0]["seeding"] == 2 and provenance[0]["from_step"] == 0
+    assert provenance[0]["machine"]["cores"] >= 1 and provenance[0]["machine"]["platform"] == "cpu"
+    assert provenance[0]["machine"]["cpu"] and provenance[0]["machine"]["jax"]
 
     result = run_train(f"resume={run_dir}", "train.total_episodes=5")
     assert result.returncode == 0, result.stderr[-2000:]
