@@ -241,8 +241,8 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
 def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, signals, resuming: bool = False,
                  streams: SeedStreams | None = None, make_eval_env=None) -> int:
     """:func:`dacan_jax.loop.run_loop` with the trainer's callbacks: the run log, the diagnostics,
-    the non-finite watch, periodic checkpoints, the evaluations in training (``train.eval_every_steps``, on the
-    engine that ``make_eval_env()`` makes at the first), the progress bar and the stop signals.
+    the non-finite watch, periodic checkpoints, the evaluations in training (``train.eval_every_steps``, each on a
+    fresh engine from ``make_eval_env()``), the progress bar and the stop signals.
 
     A stop signal ends the loop after the current step with a checkpoint (exit 130 / 143); a
     checkpoint that cannot be written is a warning and is tried again at the next interval."""
@@ -350,7 +350,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
 
     eval_every, eval_episodes = int(cfg.train.get("eval_every_steps", 0)), int(cfg.train.get("eval_episodes", 10))
     best = Best(run_dir / "best", position.step if resuming else 0) if eval_every else None
-    validation = {"env": None, "next": (position.step // eval_every + 1) * eval_every if eval_every else None}
+    next_eval = {"step": (position.step // eval_every + 1) * eval_every if eval_every else None}
 
     def check_eval_stop() -> None:
         if signals.requested is not None:
@@ -358,11 +358,11 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
 
     def evaluate_in_training(step: int) -> None:
         """``eval_episodes`` greedy episodes on the validation seeds: an eval row, and best/ when it is the best."""
+        # A fresh engine each time, as evaluate plays: an engine replays an episode seed the same way only after
+        # the same episodes before it (its earlier episodes, under other parameters, shift later ones a little).
+        env = make_eval_env()
         try:
-            # A fresh engine each time, as evaluate plays: an engine replays an episode seed the same way only after
-            # the same episodes before it (its earlier episodes, under other parameters, shift later ones a little).
-            validation["env"] = make_eval_env()
-            results, _ = greedy_episodes(validation["env"], agent, learner.state, eval_episodes, seed=VALIDATION_SEED,
+            results, _ = greedy_episodes(env, agent, learner.state, eval_episodes, seed=VALIDATION_SEED,
                                          check_stop=check_eval_stop)
         except EvaluationStopped:
             return  # the loop stops after this step, with a checkpoint; the evaluation is not logged
@@ -370,9 +370,7 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
             print(f"warning: no evaluation at step {step} ({error}); training goes on", file=sys.stderr, flush=True)
             return
         finally:
-            if validation["env"] is not None:
-                validation["env"].close()
-                validation["env"] = None
+            env.close()
         returns = np.array([r["return"] for r in results], float)
         kills = [r["kills"] for r in results if "kills" in r]
         log.write(kind="eval", step=step, wall_time=wall(), **{"return": float(returns.mean())},
@@ -393,8 +391,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
 
     def on_step(step: int) -> None:
         progress.update(task, completed=position.episodes if by_episodes else step)
-        if eval_every and step >= validation["next"]:
-            validation["next"] = (step // eval_every + 1) * eval_every
+        if eval_every and step >= next_eval["step"]:
+            next_eval["step"] = (step // eval_every + 1) * eval_every
             evaluate_in_training(step)
 
     callbacks = Callbacks(on_action=diagnostics.on_action, on_episode=on_episode, on_update=watch.push, on_log=on_log,
@@ -413,8 +411,6 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
         raise RunFailed(f"{error}; stopped at step {position.step} without saving; {newest_checkpoint()}") from None
     finally:
         log.close()
-        if validation["env"] is not None:
-            validation["env"].close()
     step, episodes = position.step, position.episodes
     if result.failure is not None:
         failure = result.failure if result.state_is_sound else f"{result.failure} ({watch.skipped} updates skipped as non-finite)"
