@@ -95,12 +95,7 @@ def load_run(run_dir: str | Path, step: int | str | None = None) -> LoadedRun:
 
     The replay buffer is not loaded. Usable from a notebook: ``load_run("runs/...").state``.
     """
-    import jax
-
-    from dacan_jax import config as config_lib
-    from dacan_jax.agents import make
     from dacan_jax.checkpointing import Checkpointer, checkpoint_steps
-    from dacan_jax.envs.factory import environment
 
     run_dir = Path(run_dir).resolve()
     if step == "best":
@@ -110,43 +105,48 @@ def load_run(run_dir: str | Path, step: int | str | None = None) -> LoadedRun:
         raise UsageError(f"run={str(run_dir)!r} has no checkpoint (expected {run_dir / 'checkpoints'}/<step>/)")
     if step is not None and step not in steps:
         raise UsageError(f"checkpoint={step} is not in {run_dir / 'checkpoints'}; valid: {', '.join(map(str, steps))}")
-    cfg = load_config(run_dir)
-    agent = make(cfg.agent.name, environment(cfg.env, cfg.seed).spec, config_lib.to_agent_config(cfg.agent))
-    template = jax.jit(agent.init)(jax.random.key(0))  # one program: faster than op by op (train.py)
+    cfg, agent, template = run_agent(run_dir)
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=max(len(steps), 1), save_buffer=False)
     if step is None:  # the newest that restores
         from dacan_jax.checkpointing import restore_newest
 
         state, meta, _ = restore_newest(checkpointer, template, None, run_dir)
         return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
-    try:
-        state, meta = checkpointer.restore(template, buffer=None, step=step)
-    except Exception as error:
-        raise UsageError(f"cannot restore the checkpoint in {run_dir / 'checkpoints' / str(step)}: {type(error).__name__}: "
-                         f"{str(error).splitlines()[0] if str(error) else ''}") from None
-    return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
+    return restore_one(cfg, agent, template, checkpointer, run_dir / "checkpoints", step)
 
 
 def load_best(run_dir: Path) -> LoadedRun:
     """The run's agent with the state of ``RUN_DIR/best/<step>/`` (:func:`load_run` with ``step="best"``)."""
-    import jax
-
-    from dacan_jax import config as config_lib
-    from dacan_jax.agents import make
     from dacan_jax.checkpointing import Checkpointer
-    from dacan_jax.envs.factory import environment
 
     directory = run_dir / "best"
     steps = sorted(int(p.name) for p in directory.iterdir() if p.name.isdigit()) if directory.is_dir() else []
     if not steps:
         raise UsageError(f"checkpoint=best: {directory} holds no checkpoint (a run saves one with train.eval_every_steps > 0)")
+    cfg, agent, template = run_agent(run_dir)
+    return restore_one(cfg, agent, template, Checkpointer(directory, keep=1, save_buffer=False), directory, steps[-1])
+
+
+def run_agent(run_dir: Path):
+    """The run's config, its agent, and a state to restore into (the agent's init, compiled as one program: faster
+    than op by op, as train.py does)."""
+    import jax
+
+    from dacan_jax import config as config_lib
+    from dacan_jax.agents import make
+    from dacan_jax.envs.factory import environment
+
     cfg = load_config(run_dir)
     agent = make(cfg.agent.name, environment(cfg.env, cfg.seed).spec, config_lib.to_agent_config(cfg.agent))
-    template = jax.jit(agent.init)(jax.random.key(0))
+    return cfg, agent, jax.jit(agent.init)(jax.random.key(0))
+
+
+def restore_one(cfg, agent, template, checkpointer, directory: Path, step: int) -> LoadedRun:
+    """Checkpoint ``step`` of ``directory`` (no buffer); one that does not restore is a one-line UsageError."""
     try:
-        state, meta = Checkpointer(directory, keep=1, save_buffer=False).restore(template, buffer=None, step=steps[-1])
+        state, meta = checkpointer.restore(template, buffer=None, step=step)
     except Exception as error:
-        raise UsageError(f"cannot restore the checkpoint in {directory / str(steps[-1])}: {type(error).__name__}: "
+        raise UsageError(f"cannot restore the checkpoint in {directory / str(step)}: {type(error).__name__}: "
                          f"{str(error).splitlines()[0] if str(error) else ''}") from None
     return LoadedRun(cfg, agent, state, int(meta["env_step"]), meta)
 

@@ -125,6 +125,8 @@ class MetricsLog:
             os.replace(tmp, path)  # atomic: a crash here leaves the old file whole
         # The last 100 episodes logged so far: a resumed run's last-100 means go on from them.
         self.last_episodes = [row for row in rows if row["kind"] == "episode"][-100:]
+        # The steps whose evaluation in training is logged: a resumed run redoes its restored step's if it is missing.
+        self.eval_steps = {int(row["step"]) for row in rows if row["kind"] == "eval"}
         self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=CSV_FIELDS)
         if new:

@@ -245,7 +245,8 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
     fresh engine from ``make_eval_env()``), the progress bar and the stop signals.
 
     A stop signal ends the loop after the current step with a checkpoint (exit 130 / 143); a
-    checkpoint that cannot be written is a warning and is tried again at the next interval."""
+    checkpoint that cannot be written is a warning and is tried again at the next interval. A stop during an
+    evaluation abandons it; resumed from a step whose evaluation is not logged, the run evaluates it first."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     from dacan_jax import faults
@@ -405,6 +406,9 @@ def run_training(cfg, run_dir, envs, agent, state, buffer, checkpointer, meta, s
                                          info="")
             else:
                 task = progress.add_task(title, total=schedule.total_steps, completed=position.step, info="")
+            if eval_every and resuming and position.step and position.step % eval_every == 0 \
+                    and position.step not in log.eval_steps:
+                evaluate_in_training(position.step)  # the restored step's, stopped or never run: as the loop would
             result = run_loop(envs, agent, learner, buffer, streams, schedule, callbacks, position)
             final_saved = save(position.step) if result.state_is_sound else False
     except NonFiniteUpdates as error:

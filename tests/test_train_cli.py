@@ -2,6 +2,7 @@
 
 import csv
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -107,6 +108,17 @@ def test_evaluations_in_training_keep_the_best_checkpoint_and_leave_the_run_as_i
     assert [int(r["step"]) for r in evals] == [100, 200, 300, 400]
     best_step = int(max(evals, key=lambda r: float(r["return"]))["step"])
     assert sorted(p.name for p in (run_dir / "best").iterdir()) == [str(best_step)]
+
+    # Resumed from a step that is an evaluation step without its row (here: the run without evaluations, at 300,
+    # as a stop during that evaluation leaves it), the run evaluates the restored state first: the row the run with
+    # evaluations logged at 300, digit for digit; then on to 400.
+    copy = tmp_path / "plain"
+    shutil.copytree(plain_dir, copy)
+    result = run_train(f"resume={copy}", "train.total_steps=400", "train.eval_every_steps=100", "train.eval_episodes=2")
+    assert result.returncode == 0, result.stderr[-2000:]
+    redone = [r for r in read_rows(copy) if r["kind"] == "eval"]
+    assert [int(r["step"]) for r in redone] == [300, 400]
+    assert (redone[0]["return"], redone[0]["kills"]) == (evals[2]["return"], evals[2]["kills"])
 
 
 def video_stream(path) -> str:
