@@ -85,3 +85,8 @@ run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval
 # Eight frames in the state in place of four (32 tics, about 0.9 s, at frame skip 4): the player dies to the monsters
 # it has passed, which leave its 90-degree view within a few agent steps; a longer stack keeps them in the state longer.
 run "kill_reward_100_frame_stack_8_seed$seed" agent=dacan env.kill_reward=100 env.frame_stack=8 "seed=$seed"
+# Four times the minibatch (128 in place of the paper's 32) at the same update rate: each update averages the TD
+# error over four times the transitions, and each transition is replayed four times as often (32 samples an agent
+# step in place of 8); DrQ-v2 (Yarats et al. 2021) learns pixel control with 256. An update costs ~2.2x (the
+# benchmark's "batch 128" row).
+run "kill_reward_100_batch_128_seed$seed" agent=dacan env.kill_reward=100 train.batch_size=128 "seed=$seed"
