@@ -324,3 +324,29 @@ def test_gymnasium_ids_reset_and_step_with_config_keywords(env_id, scenario):
         env.close()
     with pytest.raises(ValueError, match="unknown keyword 'frameskip'"):
         gym.make(env_id, frameskip=2)
+
+
+def test_health_bar_draws_the_players_health_into_the_bottom_rows_and_leaves_the_rest(make_env):
+    """``health_bar=True``: each frame's bottom 2 rows (at 80 high) are white over health/100 of the width and black
+    after it, the health read from the engine as the frame was; above them the frame is the one the same engine seed
+    and actions give without the bar."""
+    from dacan_jax.envs.vizdoom_env import health_bar_rows
+
+    barred = make_env(scenario="deadly_corridor", render_hud=True, health_bar=True, seed=3)
+    plain = make_env(scenario="deadly_corridor", render_hud=True, seed=3)
+    rows = health_bar_rows(80)
+    assert rows == 2
+    obs, info = barred.reset(seed=3)
+    plain_obs, _ = plain.reset(seed=3)
+    healths = []
+    for _ in range(40):
+        frame = obs[..., -1]
+        filled = int(round(80 * min(max(info["health"], 0.0), 100.0) / 100.0))
+        assert (frame[-rows:, :filled] == 255).all() and (frame[-rows:, filled:] == 0).all(), info["health"]
+        np.testing.assert_array_equal(frame[:-rows], plain_obs[:-rows, :, -1])
+        healths.append(info["health"])
+        obs, _, terminated, truncated, info = barred.step((3, np.array([0.0], np.float32)))  # Walk, into the fire
+        plain_obs, *_ = plain.step((3, np.array([0.0], np.float32)))
+        if terminated or truncated or 0 < info["health"] < 60:
+            break
+    assert healths[0] == 100 and min(healths) < 100  # the bar was drawn full and then shorter

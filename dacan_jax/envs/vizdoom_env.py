@@ -70,6 +70,7 @@ def scenario_skill(scenario: str) -> int:
 INFO_VARIABLES = {"kills": "KILLCOUNT", "health": "HEALTH", "ammo": "AMMO2"}
 POSE_VARIABLES = ("ANGLE", "PITCH", "POSITION_X", "POSITION_Y")
 INFO_KEYS = (*INFO_VARIABLES, *(v.lower() for v in POSE_VARIABLES))
+HEALTH_INDEX = list(INFO_VARIABLES).index("health")  # in a state's game_variables
 
 # An engine that exits or crashes raises one of these from the next call into it.
 ENGINE_ERRORS = (vzd.ViZDoomUnexpectedExitException, vzd.ViZDoomIsNotRunningException, vzd.ViZDoomErrorException,
@@ -120,6 +121,9 @@ class DoomEnvConfig:
     rgb: bool = False
     # The difficulty played, 1-5 (DOOM_SKILLS); None keeps the scenario's own (scenario_skill), as the paper.
     doom_skill: int | None = None
+    # The player's health drawn into each frame's bottom rows as a bar (health_bar_rows() rows, white over
+    # health/100 of the width, black after it): the HUD's digits are a few pixels at 80x80. The paper's: no bar.
+    health_bar: bool = False
 
     @property
     def channels(self) -> int:
@@ -234,6 +238,21 @@ def doom_spec(config: DoomEnvConfig):
 def _resize(screen: np.ndarray, height: int, width: int) -> np.ndarray:
     # INTER_AREA averages the pixels it drops: the right filter for downscaling.
     return cv2.resize(screen, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def health_bar_rows(height: int) -> int:
+    """The rows of a frame ``height`` high that ``env.health_bar`` draws over: 2 at 80, at least 1."""
+    return max(1, height // 40)
+
+
+def draw_health_bar(frame: np.ndarray, health: float) -> np.ndarray:
+    """``frame`` (H, W[, 3], uint8) with its bottom :func:`health_bar_rows` rows white over the first
+    round(W * health / 100) columns (health clipped to [0, 100]) and black over the rest, in place."""
+    rows, width = health_bar_rows(frame.shape[0]), frame.shape[1]
+    filled = int(round(width * min(max(health, 0.0), 100.0) / 100.0))
+    frame[-rows:, :filled] = 255
+    frame[-rows:, filled:] = 0
+    return frame
 
 
 class HybridDoomEnv(gym.Env):
@@ -462,7 +481,10 @@ class HybridDoomEnv(gym.Env):
         state = self.game.get_state()
         self._last_screen = state.screen_buffer
         self._last_variables = state.game_variables  # read once per step, in INFO/POSE order
-        return _resize(state.screen_buffer, self.config.frame_height, self.config.frame_width)
+        frame = _resize(state.screen_buffer, self.config.frame_height, self.config.frame_width)
+        if self.config.health_bar:
+            draw_health_bar(frame, float(state.game_variables[HEALTH_INDEX]))
+        return frame
 
     def _observation(self) -> np.ndarray:
         if self.config.rgb:  # (S, H, W, 3) -> (H, W, S, 3) -> (H, W, 3 S)
