@@ -14,8 +14,10 @@
 # its folder each seed goes on from its 100,000-step run; at 0.1x from agent step 85,000 on). Lane I: that kill reward
 # (today's default) with 20 greedy episodes on the validation seeds every 10,000 steps (the ablation's
 # kill_reward_100_evals arm, whose seeds 0 and 1 go on from their 100,000-step runs): the last checkpoint and the one
-# the evaluations rate best, each played on evaluate's 20 seeds.
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I), each in the background. As the other grids, a run
+# the evaluations rate best, each played on evaluate's 20 seeds. Lane J: that kill reward with the player's health as a
+# bar in the frames (`env.health_bar=true`, the ablation's kill_reward_100_health_bar arm; seeds 0 and 1 go on from
+# their 100,000-step runs).
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I, J), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -25,7 +27,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F G H I"
+LANES="A B C D E F G H I J"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -41,5 +43,6 @@ for seed in ${SEEDS:-0 1 2}; do
     G) EXPERIMENT=deadly_corridor run "kill_reward_100_gamma_0.995_seed$seed" agent=dacan env.kill_reward=100 agent.gamma=0.995 "seed=$seed" ;;
     H) EXPERIMENT=deadly_corridor run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=20000 agent.noise_final_fraction=0.1 "seed=$seed" ;;
     I) EXPERIMENT=deadly_corridor run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval_every_steps=10000 train.eval_episodes=20 "seed=$seed" ;;
+    J) EXPERIMENT=deadly_corridor run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed" ;;
   esac
 done
