@@ -90,7 +90,7 @@ run "kill_reward_100_frame_stack_8_seed$seed" agent=dacan env.kill_reward=100 en
 # step in place of 8); DrQ-v2 (Yarats et al. 2021) learns pixel control with 256. An update costs ~2.2x (the
 # benchmark's "batch 128" row).
 run "kill_reward_100_batch_128_seed$seed" agent=dacan env.kill_reward=100 train.batch_size=128 "seed=$seed"
-# The player's health legible: a bar over each frame's bottom 2 rows (env.health_bar), where the HUD's digits are a
+# The player's health legible: a bar over each frame's top 2 rows (env.health_bar), where the HUD's digits are a
 # few pixels at 80x80; greedy episodes lose 0-84 of their 100 points to the first two monsters and then live on what
 # is left, which the critic could not see.
 run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed"

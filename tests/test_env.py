@@ -326,10 +326,10 @@ def test_gymnasium_ids_reset_and_step_with_config_keywords(env_id, scenario):
         gym.make(env_id, frameskip=2)
 
 
-def test_health_bar_draws_the_players_health_into_the_bottom_rows_and_leaves_the_rest(make_env):
-    """``health_bar=True``: each frame's bottom 2 rows (at 80 high) are white over health/100 of the width and black
-    after it, the health read from the engine as the frame was; above them the frame is the one the same engine seed
-    and actions give without the bar."""
+def test_health_bar_draws_the_players_health_into_the_top_rows_where_the_torso_reads_them(make_env):
+    """``health_bar=True``: each frame's top 2 rows (at 80 high) are white over health/100 of the width and black
+    after it, the health read from the engine as the frame was; below them the frame is the one the same engine seed
+    and actions give without the bar; and the agents' torso reads those rows (it does not read a frame's last 4)."""
     from dacan_jax.envs.vizdoom_env import health_bar_rows
 
     barred = make_env(scenario="deadly_corridor", render_hud=True, health_bar=True, seed=3)
@@ -342,11 +342,29 @@ def test_health_bar_draws_the_players_health_into_the_bottom_rows_and_leaves_the
     for _ in range(40):
         frame = obs[..., -1]
         filled = int(round(80 * min(max(info["health"], 0.0), 100.0) / 100.0))
-        assert (frame[-rows:, :filled] == 255).all() and (frame[-rows:, filled:] == 0).all(), info["health"]
-        np.testing.assert_array_equal(frame[:-rows], plain_obs[:-rows, :, -1])
+        assert (frame[:rows, :filled] == 255).all() and (frame[:rows, filled:] == 0).all(), info["health"]
+        np.testing.assert_array_equal(frame[rows:], plain_obs[rows:, :, -1])
         healths.append(info["health"])
         obs, _, terminated, truncated, info = barred.step((3, np.array([0.0], np.float32)))  # Walk, into the fire
         plain_obs, *_ = plain.step((3, np.array([0.0], np.float32)))
         if terminated or truncated or 0 < info["health"] < 60:
             break
     assert healths[0] == 100 and min(healths) < 100  # the bar was drawn full and then shorter
+
+    import jax
+    import jax.numpy as jnp
+
+    from dacan_jax.networks import BaseNetwork
+
+    torso = BaseNetwork()
+    params = torso.init(jax.random.key(0), jnp.zeros((1, 80, 80, 4), jnp.uint8))
+    grey = np.full((1, 80, 80, 4), 100, np.uint8)
+    features = np.asarray(torso.apply(params, grey))
+
+    def change(rows):
+        frames = grey.copy()
+        frames[0, rows] = 255
+        return float(np.abs(np.asarray(torso.apply(params, frames)) - features).max())
+
+    assert change(slice(0, rows)) > 0  # the bar's rows reach the features
+    assert change(slice(76, 80)) == 0  # the bottom's 4 never do (VALID convolutions: 80 -> 19 -> 8 -> 6)

@@ -121,8 +121,10 @@ class DoomEnvConfig:
     rgb: bool = False
     # The difficulty played, 1-5 (DOOM_SKILLS); None keeps the scenario's own (scenario_skill), as the paper.
     doom_skill: int | None = None
-    # The player's health drawn into each frame's bottom rows as a bar (health_bar_rows() rows, white over
-    # health/100 of the width, black after it): the HUD's digits are a few pixels at 80x80. The paper's: no bar.
+    # The player's health drawn into each frame's top rows as a bar (health_bar_rows() rows, white over
+    # health/100 of the width, black after it): the HUD's digits are a few pixels at 80x80. The top, as the paper's
+    # torso never reads a frame's last 4 rows or columns at 80x80 (its VALID convolutions: 80 -> 19 -> 8 -> 6).
+    # The paper's: no bar.
     health_bar: bool = False
 
     @property
@@ -241,17 +243,17 @@ def _resize(screen: np.ndarray, height: int, width: int) -> np.ndarray:
 
 
 def health_bar_rows(height: int) -> int:
-    """The rows of a frame ``height`` high that ``env.health_bar`` draws over: 2 at 80, at least 1."""
+    """The top rows of a frame ``height`` high that ``env.health_bar`` draws over: 2 at 80, at least 1."""
     return max(1, height // 40)
 
 
 def draw_health_bar(frame: np.ndarray, health: float) -> np.ndarray:
-    """``frame`` (H, W[, 3], uint8) with its bottom :func:`health_bar_rows` rows white over the first
+    """``frame`` (H, W[, 3], uint8) with its top :func:`health_bar_rows` rows white over the first
     round(W * health / 100) columns (health clipped to [0, 100]) and black over the rest, in place."""
     rows, width = health_bar_rows(frame.shape[0]), frame.shape[1]
     filled = int(round(width * min(max(health, 0.0), 100.0) / 100.0))
-    frame[-rows:, :filled] = 255
-    frame[-rows:, filled:] = 0
+    frame[:rows, :filled] = 255
+    frame[:rows, filled:] = 0
     return frame
 
 
