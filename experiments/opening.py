@@ -1,0 +1,76 @@
+"""How a run's greedy episodes open: ``python experiments/opening.py RUN_DIR... [--steps 7] [--episodes 20]
+[--seed 10000]`` plays each run's newest checkpoint greedily on the engine seeds ``evaluate`` plays (``seed +
+episode``) and prints one Markdown row a run: the greedy return, the discrete actions of the first steps (each
+distinct sequence once), the health left after ``--steps`` agent steps (median, range) and its correlation with the
+episode's return, and the kills by then."""
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dacan_jax.errors import UsageError
+from dacan_jax.evaluate import load_run
+from dacan_jax.loop import TEST_SEED
+
+
+def play(run, episodes: int, seed: int, steps: int):
+    """Per episode: its return, the discrete actions of its first ``steps`` steps, and its info after them."""
+    import jax
+
+    from dacan_jax.envs.factory import environment
+
+    agent, state = run.agent, run.state
+    env = environment(run.config.env, seed).make(seed)
+    key = jax.random.key(seed)
+    noise_state = agent.init_noise(key)
+    played = []
+    try:
+        for episode in range(episodes):
+            obs, info = env.reset(seed=seed + episode)
+            total, actions, opening, done = 0.0, [], dict(info), False
+            while not done:
+                action, noise_state = agent.act(state, obs, noise_state, key, False)
+                obs, reward, terminated, truncated, info = env.step(
+                    agent.to_env_action(int(action.discrete), np.asarray(action.continuous)))
+                total, done = total + float(reward), terminated or truncated
+                if len(actions) < steps:
+                    actions.append(int(action.discrete))
+                    opening = dict(info)  # after step len(actions), or the last one if the episode ends sooner
+            played.append((total, tuple(actions), opening))
+    finally:
+        env.close()
+    return played
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--steps", type=int, default=7)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed", type=int, default=TEST_SEED)
+    args = parser.parse_args()
+    if args.steps < 1 or args.episodes < 2:
+        sys.exit(f"error: --steps={args.steps} --episodes={args.episodes}; they must be >= 1 and >= 2")
+    try:
+        runs = [load_run(path) for path in args.runs]  # before any engine starts
+    except UsageError as error:
+        sys.exit(f"error: {error}")
+    print(f"| run | step | greedy return | first {args.steps} discrete actions | health after {args.steps} steps: "
+          f"median (range) | its correlation with the return | kills after {args.steps} steps |")
+    print("|---|---|---|---|---|---|---|")
+    for path, run in zip(args.runs, runs):
+        played = play(run, args.episodes, args.seed, args.steps)
+        returns = np.array([p[0] for p in played])
+        health = np.array([p[2]["health"] for p in played], float)
+        kills = np.array([p[2]["kills"] for p in played], float)
+        names = run.config.env.discrete_actions
+        sequences = sorted({p[1] for p in played})
+        shown = "; ".join(", ".join(names[a] if names else str(a) for a in s) for s in sequences)
+        print(f"| {path.name} | {run.step:,} | {returns.mean():.2f} | {shown} | {np.median(health):.0f} "
+              f"({health.min():.0f}-{health.max():.0f}) | {np.corrcoef(health, returns)[0, 1]:.2f} | {kills.mean():.2f} |")
+
+
+if __name__ == "__main__":
+    main()
