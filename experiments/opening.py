@@ -44,6 +44,11 @@ def play(run, episodes: int, seed: int, steps: int):
     return played
 
 
+def fail(message: str) -> None:
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
@@ -51,12 +56,14 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=TEST_SEED)
     args = parser.parse_args()
-    if args.steps < 1 or args.episodes < 2:
-        sys.exit(f"error: --steps={args.steps} --episodes={args.episodes}; they must be >= 1 and >= 2")
+    if args.steps < 1:
+        fail(f"--steps={args.steps}; it must be >= 1")
+    if args.episodes < 2:
+        fail(f"--episodes={args.episodes}; it must be >= 2 (a correlation over the episodes)")
     try:
         runs = [load_run(path) for path in args.runs]  # before any engine starts
     except UsageError as error:
-        sys.exit(f"error: {error}")
+        fail(str(error))
     print(f"| run | step | greedy return | first {args.steps} discrete actions | health after {args.steps} steps: "
           f"median (range) | its correlation with the return | kills after {args.steps} steps |")
     print("|---|---|---|---|---|---|---|")
