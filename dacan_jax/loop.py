@@ -392,7 +392,8 @@ VALIDATION_SEED = 20_000
 
 
 def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed: int = TEST_SEED,
-                    record_first: bool = False, check_stop: Callable[[], None] | None = None
+                    record_first: bool = False, check_stop: Callable[[], None] | None = None,
+                    on_step: Callable[[int, tuple, dict], None] | None = None
                     ) -> tuple[list[dict], list[np.ndarray]]:
     """Run ``episodes`` episodes of the greedy policy (no noise, argmax discrete action).
 
@@ -400,7 +401,8 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
     and, with ``record_first``, the first episode's frames from ``env.render()``. ``check_stop`` is
     called before every step (:meth:`dacan_jax.faults.StopSignals.check`): a stop signal's exception
     can be raised inside a callback that Python ignores exceptions from (a garbage collector callback),
-    and the request it recorded is then honoured here.
+    and the request it recorded is then honoured here. ``on_step(episode, env_action, info)`` is called
+    after every step with the action the environment took and the info it returned.
     """
     key = jax.random.key(seed)
     noise_state = agent.init_noise(key)
@@ -415,7 +417,10 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
             if check_stop is not None:
                 check_stop()
             action, noise_state = agent.act(state, obs, noise_state, key, False)
-            obs, reward, terminated, truncated, info = env.step(agent.to_env_action(int(action.discrete), np.asarray(action.continuous)))
+            env_action = agent.to_env_action(int(action.discrete), np.asarray(action.continuous))
+            obs, reward, terminated, truncated, info = env.step(env_action)
+            if on_step is not None:
+                on_step(episode, env_action, info)
             total += float(reward)
             length += 1
             done = terminated or truncated

@@ -10,38 +10,30 @@ from pathlib import Path
 
 import numpy as np
 
+from dacan_jax.envs.factory import environment
 from dacan_jax.errors import UsageError
 from dacan_jax.evaluate import load_run
-from dacan_jax.loop import TEST_SEED
+from dacan_jax.loop import TEST_SEED, greedy_episodes
 
 
 def play(run, episodes: int, seed: int, steps: int):
-    """Per episode: its return, the discrete actions of its first ``steps`` steps, and its info after them."""
-    import jax
+    """Per episode: its return, the environment's discrete actions of its first ``steps`` steps, and its info after
+    them (after its last step, if it ends sooner)."""
+    openings = [([], {}) for _ in range(episodes)]
 
-    from dacan_jax.envs.factory import environment
+    def on_step(episode: int, env_action, info: dict) -> None:
+        actions, after = openings[episode]
+        if len(actions) < steps:
+            actions.append(int(env_action[0]))
+            after.clear()
+            after.update(info)
 
-    agent, state = run.agent, run.state
     env = environment(run.config.env, seed).make(seed)
-    key = jax.random.key(seed)
-    noise_state = agent.init_noise(key)
-    played = []
     try:
-        for episode in range(episodes):
-            obs, info = env.reset(seed=seed + episode)
-            total, actions, opening, done = 0.0, [], dict(info), False
-            while not done:
-                action, noise_state = agent.act(state, obs, noise_state, key, False)
-                obs, reward, terminated, truncated, info = env.step(
-                    agent.to_env_action(int(action.discrete), np.asarray(action.continuous)))
-                total, done = total + float(reward), terminated or truncated
-                if len(actions) < steps:
-                    actions.append(int(action.discrete))
-                    opening = dict(info)  # after step len(actions), or the last one if the episode ends sooner
-            played.append((total, tuple(actions), opening))
+        results, _ = greedy_episodes(env, run.agent, run.state, episodes, seed=seed, on_step=on_step)
     finally:
         env.close()
-    return played
+    return [(r["return"], tuple(actions), after) for r, (actions, after) in zip(results, openings)]
 
 
 def fail(message: str) -> None:
@@ -72,7 +64,7 @@ def main() -> None:
         returns = np.array([p[0] for p in played])
         health = np.array([p[2]["health"] for p in played], float)
         kills = np.array([p[2]["kills"] for p in played], float)
-        names = run.config.env.discrete_actions
+        names = environment(run.config.env, args.seed).spec.discrete_action_names
         sequences = sorted({p[1] for p in played})
         shown = "; ".join(", ".join(names[a] if names else str(a) for a in s) for s in sequences)
         print(f"| {path.name} | {run.step:,} | {returns.mean():.2f} | {shown} | {np.median(health):.0f} "
