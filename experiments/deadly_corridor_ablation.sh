@@ -94,3 +94,6 @@ run "kill_reward_100_batch_128_seed$seed" agent=dacan env.kill_reward=100 train.
 # few pixels at 80x80; greedy episodes lose 0-84 of their 100 points to the first two monsters and then live on what
 # is left, which the critic could not see.
 run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed"
+# Half the updates: one every 8 agent steps in place of 4, 4 samples replayed an agent step in place of 8, the other
+# side of kill_reward_100_batch_128 (32 samples an agent step, far below the kill reward alone on both seeds).
+run "kill_reward_100_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 "seed=$seed"
