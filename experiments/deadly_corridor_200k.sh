@@ -16,8 +16,9 @@
 # kill_reward_100_evals arm, whose seeds 0 and 1 go on from their 100,000-step runs): the last checkpoint and the one
 # the evaluations rate best, each played on evaluate's 20 seeds. Lane J: that kill reward with the player's health as a
 # bar in the frames (`env.health_bar=true`, the ablation's kill_reward_100_health_bar arm; seeds 0 and 1 go on from
-# their 100,000-step runs).
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I, J), each in the background. As the other grids, a run
+# their 100,000-step runs). Lane K: that kill reward with an update every 8 agent steps (`train.train_freq=8`, the
+# ablation's kill_reward_100_train_freq_8 arm; seeds 0 and 1 go on from their 100,000-step runs).
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I, J, K), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -27,7 +28,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F G H I J"
+LANES="A B C D E F G H I J K"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -44,5 +45,6 @@ for seed in ${SEEDS:-0 1 2}; do
     H) EXPERIMENT=deadly_corridor run "kill_reward_100_noise_decay_seed$seed" agent=dacan env.kill_reward=100 agent.noise_decay_updates=20000 agent.noise_final_fraction=0.1 "seed=$seed" ;;
     I) EXPERIMENT=deadly_corridor run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval_every_steps=10000 train.eval_episodes=20 "seed=$seed" ;;
     J) EXPERIMENT=deadly_corridor run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed" ;;
+    K) EXPERIMENT=deadly_corridor run "kill_reward_100_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 "seed=$seed" ;;
   esac
 done
