@@ -91,7 +91,7 @@ run "kill_reward_100_frame_stack_8_seed$seed" agent=dacan env.kill_reward=100 en
 # benchmark's "batch 128" row).
 run "kill_reward_100_batch_128_seed$seed" agent=dacan env.kill_reward=100 train.batch_size=128 "seed=$seed"
 # The player's health legible: a bar over each frame's top 2 rows (env.health_bar), where the HUD's digits are a
-# few pixels at 80x80; greedy episodes lose 0-84 of their 100 points to the first two monsters and then live on what
+# few pixels at 80x80; greedy episodes lose 18-84 of their 100 points (median 48) to the first two monsters and then live on what
 # is left, which the critic could not see.
 run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed"
 # Half the updates: one every 8 agent steps in place of 4, 4 samples replayed an agent step in place of 8, the other
