@@ -49,12 +49,15 @@ class Batch(NamedTuple):
     discount: np.ndarray | None = None
 
 
-# Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6).
+# Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6). Run and RunAndShoot
+# hold Doom's SPEED (run) button with MOVE_FORWARD: twice the walking speed (tests/test_env.py); the paper's sets walk.
 DISCRETE_ACTION_BUTTONS: dict[str, tuple[str, ...]] = {
     "NoOp": (),
     "Shoot": ("ATTACK",),
     "Walk": ("MOVE_FORWARD",),
     "WalkAndShoot": ("MOVE_FORWARD", "ATTACK"),
+    "Run": ("MOVE_FORWARD", "SPEED"),
+    "RunAndShoot": ("MOVE_FORWARD", "SPEED", "ATTACK"),
     "WalkBackward": ("MOVE_BACKWARD",),
     "StrafeLeft": ("MOVE_LEFT",),
     "StrafeRight": ("MOVE_RIGHT",),

@@ -17,8 +17,10 @@
 # the evaluations rate best, each played on evaluate's 20 seeds. Lane J: that kill reward with the player's health as a
 # bar in the frames (`env.health_bar=true`, the ablation's kill_reward_100_health_bar arm; seeds 0 and 1 go on from
 # their 100,000-step runs). Lane K: that kill reward with an update every 8 agent steps (`train.train_freq=8`, the
-# ablation's kill_reward_100_train_freq_8 arm; seeds 0 and 1 go on from their 100,000-step runs).
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I, J, K), each in the background. As the other grids, a run
+# ablation's kill_reward_100_train_freq_8 arm; seeds 0 and 1 go on from their 100,000-step runs). Lane L: that kill
+# reward with running in place of walking (the ablation's kill_reward_100_run arm: Run and RunAndShoot, MOVE_FORWARD
+# with SPEED; seeds 0 and 1 go on from their 100,000-step runs).
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, D, E, F, G, H, I, J, K, L), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -28,7 +30,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F G H I J K"
+LANES="A B C D E F G H I J K L"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -46,5 +48,6 @@ for seed in ${SEEDS:-0 1 2}; do
     I) EXPERIMENT=deadly_corridor run "kill_reward_100_evals_seed$seed" agent=dacan env.kill_reward=100 train.eval_every_steps=10000 train.eval_episodes=20 "seed=$seed" ;;
     J) EXPERIMENT=deadly_corridor run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.health_bar=true "seed=$seed" ;;
     K) EXPERIMENT=deadly_corridor run "kill_reward_100_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 "seed=$seed" ;;
+    L) EXPERIMENT=deadly_corridor run "kill_reward_100_run_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" "seed=$seed" ;;
   esac
 done

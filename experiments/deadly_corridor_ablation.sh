@@ -97,3 +97,8 @@ run "kill_reward_100_health_bar_seed$seed" agent=dacan env.kill_reward=100 env.h
 # Half the updates: one every 8 agent steps in place of 4, 4 samples replayed an agent step in place of 8, the other
 # side of kill_reward_100_batch_128 (32 samples an agent step, far below the kill reward alone on both seeds).
 run "kill_reward_100_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 "seed=$seed"
+# Running in place of walking: Run and RunAndShoot (MOVE_FORWARD with Doom's SPEED button, twice the walking speed)
+# in place of Walk and WalkAndShoot, the same four discrete actions otherwise. Straight ahead at Nightmare, running
+# returns 591.49 where walking returns 189.12 (results/deadly_corridor_constant_policy.md): the monsters have half the
+# time to shoot a player that crosses the corridor twice as fast.
+run "kill_reward_100_run_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" "seed=$seed"

@@ -112,6 +112,23 @@ def test_continuous_walk_and_strafe_move_the_player_along_and_across_its_heading
     assert angle_change(np.rad2deg(heading), info["angle"]) == pytest.approx(0.0, abs=0.05)
 
 
+def test_run_covers_twice_the_distance_of_walk_on_the_real_engine(make_env):
+    """Run (MOVE_FORWARD with SPEED) against Walk, the same seed and 6 agent steps straight down Deadly Corridor,
+    read from POSITION_X: Doom's running speed is twice its walking speed, and RunAndShoot moves as Run."""
+    env = make_env(scenario="deadly_corridor", discrete_actions=("Walk", "Run", "RunAndShoot"))
+    gained = {}
+    for action, name in enumerate(env.discrete_action_names):
+        _, info = env.reset(seed=3)
+        start = info["position_x"]
+        for _ in range(6):
+            _, _, terminated, truncated, info = env.step((action, np.zeros(1, np.float32)))
+            assert not (terminated or truncated)
+        gained[name] = info["position_x"] - start
+    assert gained["Walk"] > 50.0
+    assert gained["Run"] == pytest.approx(2 * gained["Walk"], rel=0.05)
+    assert gained["RunAndShoot"] == pytest.approx(gained["Run"], abs=1e-3)
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"num_continuous": 1, "continuous_buttons": ("JUMP_DELTA",)}, "unknown continuous button 'JUMP_DELTA'"),
     ({"num_continuous": 1, "continuous_buttons": MOVES}, "num_continuous=1 but continuous_buttons names 3 buttons"),
