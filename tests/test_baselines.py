@@ -148,6 +148,14 @@ def test_button_threshold_mapping():
     assert names[discrete] == "WalkAndShoot" and continuous.tolist() == [-0.25]
     with pytest.raises(ValueError, match="cannot express the buttons"):
         ButtonMapping(("NoOp", "Shoot", "Walk"), 3)  # Shoot and Walk together has no action
+    # Run's MOVE_FORWARD and SPEED are pressed together by every action that presses either: one output
+    run = ButtonMapping(("NoOp", "Shoot", "RunAndShoot", "Run"), 4)
+    assert run.buttons == ("ATTACK", "MOVE_FORWARD+SPEED")
+    names = ("NoOp", "Shoot", "RunAndShoot", "Run")
+    for values, name in {(-0.1, -0.5): "NoOp", (0.3, -0.5): "Shoot", (-0.3, 0.01): "Run", (0.2, 0.9): "RunAndShoot"}.items():
+        assert names[run.discrete_action(np.array(values))] == name
+    with pytest.raises(ValueError, match=r"cannot express the buttons \['SPEED'\] pressed together"):
+        ButtonMapping(("NoOp", "Walk", "Run", "Shoot"), 4)  # Walk and Run share MOVE_FORWARD: SPEED alone has no action
 
 
 # -- update_step: shapes, dtypes, targets -----------------------------------------------------------

@@ -50,11 +50,18 @@ class ButtonMapping:
                 raise ValueError(f"the threshold mapping needs the names of the {num_discrete} discrete actions "
                                  f"(their ViZDoom buttons); this environment gives none")
             discrete_action_names = ("NoOp",)
-        combos = {frozenset(DISCRETE_ACTION_BUTTONS[name]): i for i, name in enumerate(discrete_action_names)}
-        self.buttons = tuple(dict.fromkeys(b for name in discrete_action_names for b in DISCRETE_ACTION_BUTTONS[name]))
-        self.index = np.zeros(2 ** len(self.buttons), dtype=np.int64)  # bit mask of pressed buttons -> a_d
+        # Buttons that every discrete action presses together or not at all (Run's MOVE_FORWARD and SPEED, where no
+        # action walks) are one output, named "MOVE_FORWARD+SPEED"; in the paper's sets each button is its own.
+        presses = {name: frozenset(DISCRETE_ACTION_BUTTONS[name]) for name in discrete_action_names}
+        groups: dict[tuple[str, ...], list[str]] = {}
+        for button in dict.fromkeys(b for name in discrete_action_names for b in DISCRETE_ACTION_BUTTONS[name]):
+            groups.setdefault(tuple(name for name in discrete_action_names if button in presses[name]), []).append(button)
+        members = list(groups.values())
+        self.buttons = tuple("+".join(group) for group in members)
+        combos = {presses[name]: i for i, name in enumerate(discrete_action_names)}
+        self.index = np.zeros(2 ** len(self.buttons), dtype=np.int64)  # bit mask of pressed outputs -> a_d
         for mask in range(len(self.index)):
-            pressed = frozenset(b for j, b in enumerate(self.buttons) if mask >> j & 1)
+            pressed = frozenset(b for j, group in enumerate(members) if mask >> j & 1 for b in group)
             if pressed not in combos:
                 raise ValueError(f"the discrete actions {list(discrete_action_names)} cannot express the buttons "
                                  f"{sorted(pressed) or 'none'} pressed together; the threshold mapping needs every "
