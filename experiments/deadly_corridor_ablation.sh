@@ -102,3 +102,6 @@ run "kill_reward_100_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 tra
 # returns 591.49 where walking returns 189.12 (results/deadly_corridor_constant_policy.md): the monsters have half the
 # time to shoot a player that crosses the corridor twice as fast.
 run "kill_reward_100_run_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" "seed=$seed"
+# The two arms above the kill reward on both seeds, together: running (kill_reward_100_run) and an update every 8
+# agent steps (kill_reward_100_train_freq_8).
+run "kill_reward_100_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" train.train_freq=8 "seed=$seed"
