@@ -105,3 +105,7 @@ run "kill_reward_100_run_seed$seed" agent=dacan env.kill_reward=100 "env.discret
 # The two arms above the kill reward on both seeds, together: running (kill_reward_100_run) and an update every 8
 # agent steps (kill_reward_100_train_freq_8).
 run "kill_reward_100_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" train.train_freq=8 "seed=$seed"
+# Frames at 96x128 in place of 80x80 (the engine renders 160x120; the paper squares it to 80x80), on an update every
+# 8 agent steps (kill_reward_100_train_freq_8, its reference), since an update at 96x128 costs ~2.5x: a monster down the
+# corridor is a few pixels at 80x80, and the torso's VALID convolutions give 8x12 in place of 6x6 positions.
+run "kill_reward_100_train_freq_8_frame_96x128_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 env.frame_height=96 env.frame_width=128 "seed=$seed"
