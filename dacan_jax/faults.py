@@ -66,6 +66,7 @@ class StopSignals:
         self.requested: str | None = None
         self.immediate = immediate
         self.pid = os.getpid()  # a copy unpickled in another process (a Ray worker) has no handlers there
+        self._again = False  # a stop that landed where Python ignores exceptions is to be delivered again
         self._previous = {s: signal.signal(s, self._handle) for s in TERMINAL_SIGNALS}
 
     def _handle(self, signum, frame) -> None:
@@ -73,7 +74,20 @@ class StopSignals:
         if self.requested is None:
             self.requested = name
         if self.immediate:
+            if _unraisable_context(frame):
+                # Python would print this exception and go on ("Exception ignored in ..."): the signal comes
+                # again in 10 ms, from another thread, until its handler runs outside such code.
+                if not self._again:
+                    self._again = True
+                    threading.Timer(0.01, self._deliver_again, (signum,)).start()
+                return
+            self._again = False
             raise Stopped(self.requested)
+
+    def _deliver_again(self, signum) -> None:
+        if self._again:  # not raised meanwhile (by the user's next Ctrl-C)
+            self._again = False
+            os.kill(self.pid, signum)
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:
@@ -93,6 +107,21 @@ class StopSignals:
     def restore(self) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
+
+
+def _unraisable_context(frame) -> bool:
+    """Whether ``frame`` or a caller of it is a garbage-collector callback (JAX registers one), a ``__del__`` or
+    a ``weakref.finalize`` callback, where Python reports an exception as unraisable and goes on (CI once saw a
+    stop at start-up land in JAX's ``_xla_gc_callback``)."""
+    import gc
+    import weakref
+
+    swallowing = {getattr(callback, "__code__", None) for callback in gc.callbacks} | {weakref.finalize.__call__.__code__}
+    while frame is not None:
+        if frame.f_code in swallowing or frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
 
 
 class GridStop:

@@ -145,6 +145,45 @@ def test_a_signal_landing_inside_a_library_still_stops_with_its_name():
     assert faults.exit_code(stop.value.signal_name) == 130
 
 
+@pytest.mark.parametrize("where", ["gc callback", "__del__"])
+def test_a_signal_landing_where_python_ignores_exceptions_stops_after_it(where, monkeypatch):
+    """A real SIGINT whose handler runs inside a garbage-collector callback (as JAX's ``_xla_gc_callback``
+    at start-up, which CI once saw) or a ``__del__``: Python would print the stop as "Exception ignored"
+    and go on. It stops once that code has returned, and nothing is reported as unraisable."""
+    import gc
+
+    from dacan_jax import faults
+
+    unraisable = []
+    monkeypatch.setattr(sys, "unraisablehook", unraisable.append)
+    ran = []
+
+    def interrupted(*args):
+        os.kill(os.getpid(), signal.SIGINT)  # the handler runs in this thread, inside this function
+        sum(range(1000))
+        ran.append("to its end")
+
+    class Dying:
+        def __del__(self):
+            interrupted()
+
+    signals = faults.StopSignals(immediate=True)
+    try:
+        with pytest.raises(faults.Stopped) as stop:
+            if where == "gc callback":
+                gc.callbacks.append(interrupted)
+                try:
+                    gc.collect()
+                finally:
+                    gc.callbacks.remove(interrupted)
+            else:
+                Dying()
+            time.sleep(5)  # not reached: the stop lands before
+    finally:
+        signals.restore()
+    assert stop.value.signal_name == "SIGINT" and ran and not unraisable
+
+
 def test_sigkill_leaves_no_engine_behind(tmp_path):
     run_dir = tmp_path / "run"
     proc = trainer("train.total_steps=100000", *TINY, f"hydra.run.dir={run_dir}")
