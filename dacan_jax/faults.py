@@ -18,12 +18,14 @@
 from __future__ import annotations
 
 import contextlib
+import gc
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Iterator
 
@@ -113,9 +115,6 @@ def _unraisable_context(frame) -> bool:
     """Whether ``frame`` or a caller of it is a garbage-collector callback (JAX registers one), a ``__del__`` or
     a ``weakref.finalize`` callback, where Python reports an exception as unraisable and goes on (CI once saw a
     stop at start-up land in JAX's ``_xla_gc_callback``)."""
-    import gc
-    import weakref
-
     swallowing = {getattr(callback, "__code__", None) for callback in gc.callbacks} | {weakref.finalize.__call__.__code__}
     while frame is not None:
         if frame.f_code in swallowing or frame.f_code.co_name == "__del__":

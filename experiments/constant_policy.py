@@ -1,15 +1,15 @@
 """A policy that learns nothing, as a floor for the learnt ones: ``python experiments/constant_policy.py
-[--scenario deadly_corridor] [--action WalkAndShoot (any discrete action: Run, RunAndShoot, ...)] [--skills 1 3 5] [--episodes 20] [--seed 10000]`` plays the one
-discrete action with every continuous action at 0 (straight ahead, no turning) for ``--episodes`` episodes at each
-of Doom's skill levels, on the engine seeds ``evaluate`` plays (``seed + episode``), and prints one Markdown row a level:
-return (mean, std, median), episodes past a return of 1,500 (at the vest, on Deadly Corridor), kills and length."""
+[--scenario deadly_corridor] [--action WalkAndShoot] [--skills 1 3 5] [--episodes 20] [--seed 10000]`` plays the one
+discrete action (any of ``dacan_jax.types.DISCRETE_ACTION_BUTTONS``: Walk, Run, RunAndShoot, ...) with every
+continuous action at 0 (straight ahead, no turning) for ``--episodes`` episodes at each of Doom's skill levels, on the
+engine seeds ``evaluate`` plays (``seed + episode``), and prints one Markdown row a level: return (mean, std, median), episodes past a return of 1,500 (at the vest, on Deadly Corridor), kills and length."""
 
 import argparse
 import sys
 
 import numpy as np
 
-from dacan_jax.envs.vizdoom_env import DISCRETE_ACTION_BUTTONS, DoomEnvConfig, HybridDoomEnv, check_skill
+from dacan_jax.envs.vizdoom_env import DoomEnvConfig, HybridDoomEnv, check_skill
 
 
 def play(env: HybridDoomEnv, action: int, episodes: int, seed: int):
@@ -35,8 +35,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=10_000)
     args = parser.parse_args()
     try:  # before any engine starts
-        if args.action not in DISCRETE_ACTION_BUTTONS:
-            raise ValueError(f"--action {args.action!r}; valid: {', '.join(DISCRETE_ACTION_BUTTONS)}")
         config = DoomEnvConfig(scenario=args.scenario, discrete_actions=(args.action,))
         config.validate()
         for skill in args.skills:
