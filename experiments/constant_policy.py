@@ -2,7 +2,8 @@
 [--scenario deadly_corridor] [--action WalkAndShoot] [--skills 1 3 5] [--episodes 20] [--seed 10000]`` plays the one
 discrete action (any of ``dacan_jax.types.DISCRETE_ACTION_BUTTONS``: Walk, Run, RunAndShoot, ...) with every
 continuous action at 0 (straight ahead, no turning) for ``--episodes`` episodes at each of Doom's skill levels, on the
-engine seeds ``evaluate`` plays (``seed + episode``), and prints one Markdown row a level: return (mean, std, median), episodes past a return of 1,500 (at the vest, on Deadly Corridor), kills and length."""
+engine seeds ``evaluate`` plays (``seed + episode``), and prints one Markdown row a level: return (mean,
+std, median), episodes past a return of 1,500 (at the vest, on Deadly Corridor), kills and length."""
 
 import argparse
 import sys
