@@ -399,9 +399,9 @@ def greedy_episodes(env: gym.Env, agent: Agent, state: Any, episodes: int, seed:
 
     Returns one dict per episode (``return``, ``length`` and ``kills`` where the env reports them)
     and, with ``record_first``, the first episode's frames from ``env.render()``. ``check_stop`` is
-    called before every step (:meth:`dacan_jax.faults.StopSignals.check`): a stop signal's exception
-    can be raised inside a callback that Python ignores exceptions from (a garbage collector callback),
-    and the request it recorded is then honoured here. ``on_step(episode, env_action, info)`` is called
+    called before every step (:meth:`dacan_jax.faults.StopSignals.check`): a stop that landed inside code
+    whose exceptions Python ignores (a garbage collector callback) is delivered again by ``StopSignals``, and
+    the request it recorded is honoured here at the latest. ``on_step(episode, env_action, info)`` is called
     after every step with the action the environment took and the info it returned.
     """
     key = jax.random.key(seed)
