@@ -109,3 +109,8 @@ run "kill_reward_100_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100
 # 8 agent steps (kill_reward_100_train_freq_8, its reference), since an update at 96x128 costs ~2.5x: a monster down the
 # corridor is a few pixels at 80x80, and the torso's VALID convolutions give 8x12 in place of 6x6 positions.
 run "kill_reward_100_train_freq_8_frame_96x128_seed$seed" agent=dacan env.kill_reward=100 train.train_freq=8 env.frame_height=96 env.frame_width=128 "seed=$seed"
+# Walking and running both in the discrete set (k = 6: NoOp, Shoot, WalkAndShoot, Walk, RunAndShoot, Run), on an update
+# every 8 agent steps (its reference: kill_reward_100_run_train_freq_8): running crosses the corridor in ~20 greedy
+# steps and dies at x = 800-1,000 to the last pair of monsters, walking reaches the vest more often; with both, the
+# actor may run through the first monsters and walk while it fights the last.
+run "kill_reward_100_walk_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,WalkAndShoot,Walk,RunAndShoot,Run]" train.train_freq=8 "seed=$seed"
