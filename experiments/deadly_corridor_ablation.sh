@@ -114,3 +114,7 @@ run "kill_reward_100_train_freq_8_frame_96x128_seed$seed" agent=dacan env.kill_r
 # steps and dies at x = 800-1,000 to the last pair of monsters, walking reaches the vest more often; with both, the
 # actor may run through the first monsters and walk while it fights the last.
 run "kill_reward_100_walk_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,WalkAndShoot,Walk,RunAndShoot,Run]" train.train_freq=8 "seed=$seed"
+# Colour frames on running and an update every 8 agent steps (its reference: kill_reward_100_run_train_freq_8): rgb
+# rose above the default on both of its seeds at 100,000 steps (584.95, 646.85 against 357.19, 455.83), the largest
+# single-arm rise, but was never tried on the kill reward with running; the monsters' red against the grey corridor.
+run "kill_reward_100_run_train_freq_8_rgb_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" train.train_freq=8 env.rgb=true "seed=$seed"
