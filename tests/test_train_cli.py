@@ -13,6 +13,9 @@ import numpy as np
 import pytest
 
 from dacan_jax.checkpointing import checkpoint_steps
+from dacan_jax.envs.factory import environment
+from dacan_jax.evaluate import load_run
+from dacan_jax.loop import TEST_SEED, greedy_episodes
 
 TINY = ["train.learning_starts=64", "buffer.capacity=1500", "train.log_every_updates=10", "train.batch_size=16"]
 
@@ -138,6 +141,42 @@ def test_opening_reads_a_runs_greedy_episodes_first_steps(tiny_run, tmp_path):
     assert all(a in ("NoOp", "Shoot", "WalkAndShoot", "Walk") for s in cells[3].split("; ") for a in s.split(", "))
     assert 0 <= float(cells[4].split()[0]) <= 100
     for args, message in (([str(run_dir), "--steps", "0"], "error: --steps=0; it must be >= 1"),
+                          ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")):
+        bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=120)
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), bad.stderr[-1000:]
+
+
+def test_actions_counts_a_runs_greedy_discrete_actions_by_corridor_bin(tiny_run, tmp_path):
+    """experiments/actions.py on the tiny run: one row with its checkpoint's step, shares of the discrete actions by
+    name that sum to 100%, and bins whose step counts sum to the greedy episodes' steps (what evaluate counts on the
+    same seeds); a bad bin or a folder without a checkpoint is one line, exit 2."""
+    experiment, run_dir, _ = tiny_run
+    if experiment != "deadly_corridor":
+        pytest.skip("one scenario is enough")
+    script = str(Path(__file__).parents[1] / "experiments" / "actions.py")
+    out = subprocess.run([sys.executable, script, str(run_dir), "--episodes", "2", "--bin", "100"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = out.stdout.strip().splitlines()
+    assert len(rows) == 3 and "position_x bin of 100" in rows[0]
+    cells = [c.strip() for c in rows[2].strip("|").split("|")]
+    assert cells[0] == "run" and cells[1] == "300"
+    shares = [part.rsplit(" ", 1) for part in cells[3].split(", ")]
+    assert all(name in ("NoOp", "Shoot", "WalkAndShoot", "Walk") for name, _ in shares)
+    assert 98 <= sum(int(share.rstrip("%")) for _, share in shares) <= 102  # rounded to whole percents
+    bins = [b.split(": ") for b in cells[4].split("; ")]
+    assert all(int(x) % 100 == 0 for x, _ in bins)
+    steps = sum(int(rest.rsplit("(", 1)[1].rstrip(")")) for _, rest in bins)
+    run = load_run(run_dir)  # the same two greedy episodes in this process, as evaluate plays them
+    env = environment(run.config.env, TEST_SEED).make(TEST_SEED)
+    try:
+        played, _ = greedy_episodes(env, run.agent, run.state, 2, seed=TEST_SEED)
+    finally:
+        env.close()
+    assert steps == sum(p["length"] for p in played)
+    assert float(cells[2]) == pytest.approx(np.mean([p["return"] for p in played]), abs=0.006)
+    for args, message in (([str(run_dir), "--bin", "0"], "error: --bin=0; it must be >= 1"),
                           ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")):
         bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=120)
         lines = bad.stderr.strip().splitlines()
