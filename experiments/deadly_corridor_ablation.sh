@@ -118,3 +118,8 @@ run "kill_reward_100_walk_run_train_freq_8_seed$seed" agent=dacan env.kill_rewar
 # rose above the default on both of its seeds at 100,000 steps (584.95, 646.85 against 357.19, 455.83), the largest
 # single-arm rise, but was never tried on the kill reward with running; the monsters' red against the grey corridor.
 run "kill_reward_100_run_train_freq_8_rgb_seed$seed" agent=dacan env.kill_reward=100 "env.discrete_actions=[NoOp,Shoot,RunAndShoot,Run]" train.train_freq=8 env.rgb=true "seed=$seed"
+# Turn, walk and strafe as three continuous actions (n = 3, discrete NoOp/Shoot) at running speed: 50 movement units a
+# tic, the engine's cap, which covers Run's distance (tests/test_env.py), on an update every 8 agent steps; its
+# reference is kill_reward_100_run_train_freq_8 (n = 1, the discrete Run). Every n = 1 greedy policy so far moves
+# forward and shoots at 84-100% of its steps (experiments/actions.py); n = 3 sets its speed and sidestep each step.
+EXPERIMENT=deadly_corridor_continuous run "continuous_movement_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 env.max_move_forward_backward=50 env.max_move_left_right=50 train.train_freq=8 "seed=$seed"

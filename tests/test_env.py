@@ -129,6 +129,29 @@ def test_run_covers_twice_the_distance_of_walk_on_the_real_engine(make_env):
     assert gained["RunAndShoot"] == pytest.approx(gained["Run"], abs=1e-3)
 
 
+def test_a_continuous_walk_of_50_a_tic_is_doom_running_speed_and_its_cap(make_env):
+    """n = 3 with max_move_forward_backward at 25 (the default), 50 and 100, a full forward action for 6 agent steps
+    from the same seed, against the discrete Run, read from POSITION_X: 25 walks, 50 covers Run's distance (the
+    setting of a continuous run), and the engine caps anything above 50 there."""
+    gained = {}
+    for maximum in (25.0, 50.0, 100.0):
+        env = make_env(scenario="deadly_corridor", discrete_actions=("NoOp", "Shoot"), num_continuous=3,
+                       continuous_buttons=MOVES, max_move_forward_backward=maximum)
+        _, info = env.reset(seed=3)
+        start = info["position_x"]
+        for _ in range(6):
+            _, _, _, _, info = env.step((0, np.array([0.0, 1.0, 0.0], np.float32)))
+        gained[maximum] = info["position_x"] - start
+    env = make_env(scenario="deadly_corridor", discrete_actions=("Run",))
+    _, info = env.reset(seed=3)
+    start = info["position_x"]
+    for _ in range(6):
+        _, _, _, _, info = env.step((0, np.zeros(1, np.float32)))
+    assert gained[50.0] == pytest.approx(info["position_x"] - start, rel=0.02)
+    assert gained[50.0] == pytest.approx(2 * gained[25.0], rel=0.05)
+    assert gained[100.0] == pytest.approx(gained[50.0], rel=0.02)
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"num_continuous": 1, "continuous_buttons": ("JUMP_DELTA",)}, "unknown continuous button 'JUMP_DELTA'"),
     ({"num_continuous": 1, "continuous_buttons": MOVES}, "num_continuous=1 but continuous_buttons names 3 buttons"),

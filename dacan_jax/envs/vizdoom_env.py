@@ -100,7 +100,8 @@ class DoomEnvConfig:
     continuous_buttons: tuple[str, ...] | None = None
     max_turn_degrees: float = 10.0  # per game tic, as the paper ("10 degrees pr. game tick").
     max_look_degrees: float = 10.0
-    max_move_forward_backward: float = 25.0  # movement units per tic: the player's walking speed
+    # movement units per tic: 25 is the player's walking speed, 50 its running speed (Run's), which the engine caps
+    max_move_forward_backward: float = 25.0
     max_move_left_right: float = 25.0
     frame_skip: int = 4
     frame_stack: int = 4
