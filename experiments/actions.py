@@ -4,16 +4,12 @@
 steps, and, for each stretch of the corridor (``position_x`` in bins of ``--bin`` units, where the step began), the
 action taken most there, its share and the steps there."""
 
-import argparse
 import collections
-from pathlib import Path
 
-from opening import fail  # experiments/, on sys.path as this script's folder
+from opening import fail, greedy_play_parser, load_runs  # experiments/, on sys.path as this script's folder
 
 from dacan_jax.envs.factory import environment
-from dacan_jax.errors import UsageError
-from dacan_jax.evaluate import load_run
-from dacan_jax.loop import TEST_SEED, greedy_episodes
+from dacan_jax.loop import greedy_episodes
 
 
 def play(run, episodes: int, seed: int, bin_width: int):
@@ -36,20 +32,14 @@ def play(run, episodes: int, seed: int, bin_width: int):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path)
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=TEST_SEED)
+    parser = greedy_play_parser(__doc__)
     parser.add_argument("--bin", type=int, default=400)
     args = parser.parse_args()
     if args.episodes < 1:
         fail(f"--episodes={args.episodes}; it must be >= 1")
     if args.bin < 1:
         fail(f"--bin={args.bin}; it must be >= 1")
-    try:
-        runs = [load_run(path) for path in args.runs]  # before any engine starts
-    except UsageError as error:
-        fail(str(error))
+    runs = load_runs(args.runs)
     print(f"| run | step | greedy return | discrete actions (share of steps) | by position_x bin of {args.bin}: "
           "the action taken most, its share (steps) |")
     print("|---|---|---|---|---|")

@@ -41,21 +41,33 @@ def fail(message: str) -> None:
     sys.exit(2)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def greedy_play_parser(doc: str) -> argparse.ArgumentParser:
+    """The command line of a script that plays run folders' newest checkpoints greedily: the folders, the number of
+    episodes and evaluate's first engine seed."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path)
-    parser.add_argument("--steps", type=int, default=7)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=TEST_SEED)
+    return parser
+
+
+def load_runs(paths):
+    """Every run folder loaded before any engine starts; one that does not load is one line, exit 2."""
+    try:
+        return [load_run(path) for path in paths]
+    except UsageError as error:
+        fail(str(error))
+
+
+def main() -> None:
+    parser = greedy_play_parser(__doc__)
+    parser.add_argument("--steps", type=int, default=7)
     args = parser.parse_args()
     if args.steps < 1:
         fail(f"--steps={args.steps}; it must be >= 1")
     if args.episodes < 2:
         fail(f"--episodes={args.episodes}; it must be >= 2 (a correlation over the episodes)")
-    try:
-        runs = [load_run(path) for path in args.runs]  # before any engine starts
-    except UsageError as error:
-        fail(str(error))
+    runs = load_runs(args.runs)
     print(f"| run | step | greedy return | first {args.steps} discrete actions | health after {args.steps} steps: "
           f"median (range) | its correlation with the return | kills after {args.steps} steps |")
     print("|---|---|---|---|---|---|---|")

@@ -124,27 +124,37 @@ def test_evaluations_in_training_keep_the_best_checkpoint_and_leave_the_run_as_i
     assert (redone[0]["return"], redone[0]["kills"]) == (evals[2]["return"], evals[2]["kills"])
 
 
+def experiment_script_rows(script: str, *args: str) -> list[str]:
+    """The stdout lines of ``experiments/<script>`` run with ``args``, which must exit 0."""
+    out = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "experiments" / script), *args],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.strip().splitlines()
+
+
+def assert_one_line_errors(script: str, cases) -> None:
+    """``experiments/<script>`` with each case's arguments exits 2 with one stderr line that starts with its message."""
+    for args, message in cases:
+        bad = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "experiments" / script), *args],
+                             capture_output=True, text=True, timeout=120)
+        lines = bad.stderr.strip().splitlines()
+        assert bad.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), bad.stderr[-1000:]
+
+
 def test_opening_reads_a_runs_greedy_episodes_first_steps(tiny_run, tmp_path):
     """experiments/opening.py on the tiny run: one row with its checkpoint's step, the first discrete actions by
     name, and the health after them; a bad count or a folder without a checkpoint is one line, exit 2."""
     experiment, run_dir, _ = tiny_run
     if experiment != "deadly_corridor":
         pytest.skip("one scenario is enough")
-    script = str(Path(__file__).parents[1] / "experiments" / "opening.py")
-    out = subprocess.run([sys.executable, script, str(run_dir), "--episodes", "2", "--steps", "3"],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    rows = out.stdout.strip().splitlines()
+    rows = experiment_script_rows("opening.py", str(run_dir), "--episodes", "2", "--steps", "3")
     assert len(rows) == 3 and "health after 3 steps" in rows[0]
     cells = [c.strip() for c in rows[2].strip("|").split("|")]
     assert cells[0] == "run" and cells[1] == "300"
     assert all(a in ("NoOp", "Shoot", "WalkAndShoot", "Walk") for s in cells[3].split("; ") for a in s.split(", "))
     assert 0 <= float(cells[4].split()[0]) <= 100
-    for args, message in (([str(run_dir), "--steps", "0"], "error: --steps=0; it must be >= 1"),
-                          ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")):
-        bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=120)
-        lines = bad.stderr.strip().splitlines()
-        assert bad.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), bad.stderr[-1000:]
+    assert_one_line_errors("opening.py", (([str(run_dir), "--steps", "0"], "error: --steps=0; it must be >= 1"),
+                                          ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")))
 
 
 def test_actions_counts_a_runs_greedy_discrete_actions_by_corridor_bin(tiny_run, tmp_path):
@@ -154,11 +164,7 @@ def test_actions_counts_a_runs_greedy_discrete_actions_by_corridor_bin(tiny_run,
     experiment, run_dir, _ = tiny_run
     if experiment != "deadly_corridor":
         pytest.skip("one scenario is enough")
-    script = str(Path(__file__).parents[1] / "experiments" / "actions.py")
-    out = subprocess.run([sys.executable, script, str(run_dir), "--episodes", "2", "--bin", "100"],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    rows = out.stdout.strip().splitlines()
+    rows = experiment_script_rows("actions.py", str(run_dir), "--episodes", "2", "--bin", "100")
     assert len(rows) == 3 and "position_x bin of 100" in rows[0]
     cells = [c.strip() for c in rows[2].strip("|").split("|")]
     assert cells[0] == "run" and cells[1] == "300"
@@ -176,11 +182,8 @@ def test_actions_counts_a_runs_greedy_discrete_actions_by_corridor_bin(tiny_run,
         env.close()
     assert steps == sum(p["length"] for p in played)
     assert float(cells[2]) == pytest.approx(np.mean([p["return"] for p in played]), abs=0.006)
-    for args, message in (([str(run_dir), "--bin", "0"], "error: --bin=0; it must be >= 1"),
-                          ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")):
-        bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True, timeout=120)
-        lines = bad.stderr.strip().splitlines()
-        assert bad.returncode == 2 and len(lines) == 1 and lines[0].startswith(message), bad.stderr[-1000:]
+    assert_one_line_errors("actions.py", (([str(run_dir), "--bin", "0"], "error: --bin=0; it must be >= 1"),
+                                          ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")))
 
 
 def video_stream(path) -> str:
