@@ -182,6 +182,8 @@ def test_actions_counts_a_runs_greedy_discrete_actions_by_corridor_bin(tiny_run,
         env.close()
     assert steps == sum(p["length"] for p in played)
     assert float(cells[2]) == pytest.approx(np.mean([p["return"] for p in played]), abs=0.006)
+    button, mean, _, std = cells[5].split(" ")  # n = 1: the turn
+    assert button == "TURN_LEFT_RIGHT_DELTA" and -1 <= float(mean) <= 1 and 0 <= float(std) <= 1
     assert_one_line_errors("actions.py", (([str(run_dir), "--bin", "0"], "error: --bin=0; it must be >= 1"),
                                           ([str(tmp_path)], f"error: run={str(tmp_path)!r} has no checkpoint")))
 
