@@ -75,6 +75,7 @@ def test_every_preset_is_its_library_config():
 
 
 @pytest.mark.parametrize("experiment, kill_reward", [("deadly_corridor", 100.0), ("deadly_corridor_continuous", 100.0),
+                                                     ("deadly_corridor_continuous_run", 100.0),
                                                      ("defend_the_center", 0.0), ("platform", 0.0)])
 def test_deadly_corridor_and_only_it_pays_a_kill_reward_in_the_stored_reward(experiment, kill_reward):
     """The kill reward is Deadly Corridor's shaping (with its 0.01 reward scale), for every agent and preset;
@@ -82,3 +83,14 @@ def test_deadly_corridor_and_only_it_pays_a_kill_reward_in_the_stored_reward(exp
     for agent in ("dacan", "dacan_paper"):
         assert compose(f"experiment={experiment}", f"agent={agent}").env.kill_reward == kill_reward
     assert compose(f"experiment={experiment}", "env.kill_reward=0").env.kill_reward == 0.0
+
+
+def test_deadly_corridor_continuous_run_is_the_200k_grids_lane_n():
+    """experiment=deadly_corridor_continuous_run composes to the overrides that deadly_corridor_200k.sh's lane N
+    trained with (n = 3 at running speed, an update every 8 agent steps), and differs from
+    deadly_corridor_continuous only there."""
+    lane_n = compose("experiment=deadly_corridor_continuous", "env.max_move_forward_backward=50",
+                     "env.max_move_left_right=50", "train.train_freq=8")
+    assert compose("experiment=deadly_corridor_continuous_run") == lane_n
+    walking = compose("experiment=deadly_corridor_continuous")
+    assert (walking.env.max_move_forward_backward, walking.env.max_move_left_right, walking.train.train_freq) == (25, 25, 4)

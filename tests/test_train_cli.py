@@ -394,7 +394,7 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
     "args, message",
     [
         (["experiment=defend_the_centre"], "unknown experiment 'defend_the_centre'; valid choices: deadly_corridor, "
-                                           "deadly_corridor_continuous, defend_the_center, gymnasium, platform"),
+                                           "deadly_corridor_continuous, deadly_corridor_continuous_run, defend_the_center, gymnasium, platform"),
         (["experiment=deadly_corridor_continuous", "agent=ddpg"], "agent=ddpg maps its actions onto turns and buttons and cannot walk"),
         (["experiment=deadly_corridor_continuous", "env.num_continuous=1", "env.continuous_buttons=[JUMP_DELTA]"],
          "unknown continuous button 'JUMP_DELTA'; valid: TURN_LEFT_RIGHT_DELTA, LOOK_UP_DOWN_DELTA,"),
