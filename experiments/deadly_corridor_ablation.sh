@@ -123,3 +123,12 @@ run "kill_reward_100_run_train_freq_8_rgb_seed$seed" agent=dacan env.kill_reward
 # reference is kill_reward_100_run_train_freq_8 (n = 1, the discrete Run). Every n = 1 greedy policy so far moves
 # forward and shoots at 84-100% of its steps (experiments/actions.py); n = 3 sets its speed and sidestep each step.
 EXPERIMENT=deadly_corridor_continuous run "continuous_movement_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 env.max_move_forward_backward=50 env.max_move_left_right=50 train.train_freq=8 "seed=$seed"
+# Arms on experiment=deadly_corridor_continuous_run (the configuration above, continuous_movement_run_train_freq_8, as
+# its own experiment), one change each; their reference is continuous_movement_run_train_freq_8.
+# Half its updates again: one every 16 agent steps (2 samples replayed an agent step): at n = 1 an update every 8 rose
+# above one every 4 on both seeds at 100,000 steps and on all three at 200,000, and 32 samples an agent step fell far below.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_16_seed$seed" agent=dacan train.train_freq=16 "seed=$seed"
+# A longer horizon, gamma 0.995 in place of 0.99: the vest's +1,000 lies past the last pair of monsters, at which
+# most episodes die; at n = 1 it rose above the kill reward on seeds 0 and 1 at 100,000 steps (675.86, 659.03 against
+# 401.28, 650.47).
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_gamma_0.995_seed$seed" agent=dacan agent.gamma=0.995 "seed=$seed"
