@@ -132,3 +132,7 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_16_seed
 # most episodes die; at n = 1 it rose above the kill reward on seeds 0 and 1 at 100,000 steps (675.86, 659.03 against
 # 401.28, 650.47).
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_gamma_0.995_seed$seed" agent=dacan agent.gamma=0.995 "seed=$seed"
+# Twice the exploration noise (simplex, scale 0.4 in place of 0.2) on all three continuous actions: every greedy n = 3
+# policy walks at +1.00 and strafes at one end of its range at every step, where noise of 0.2 on an output at +/-1 is
+# clipped half of the time, so a slower walk or the other sidestep is rarely tried.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_noise_0.4_seed$seed" agent=dacan agent.noise.scale=0.4 "seed=$seed"
