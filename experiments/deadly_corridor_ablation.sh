@@ -136,3 +136,6 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_gamma_0.995_seed$s
 # policy walks at +1.00 and strafes at one end of its range at every step, where noise of 0.2 on an output at +/-1 is
 # clipped half of the time, so a slower walk or the other sidestep is rarely tried.
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_noise_0.4_seed$seed" agent=dacan agent.noise.scale=0.4 "seed=$seed"
+# Hybrid SAC (Delalleau et al. 2019) in DACAN's place on the same experiment, its own defaults otherwise: the other
+# agent the issue names for n = 3, whose entropy terms keep a_c's spread where DACAN's greedy outputs sit at +-1.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_hybrid_sac_seed$seed" agent=hybrid_sac "seed=$seed"
