@@ -139,3 +139,6 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_noise_0.4_seed$see
 # Hybrid SAC (Delalleau et al. 2019) in DACAN's place on the same experiment, its own defaults otherwise: the other
 # agent the issue names for n = 3, whose entropy terms keep a_c's spread where DACAN's greedy outputs sit at +-1.
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_hybrid_sac_seed$seed" agent=hybrid_sac "seed=$seed"
+# 5-step returns in place of 3: the -100 at death and the vest's +1,000 reach five agent steps back in one update, a
+# quarter of a greedy n = 3 episode (17-22 steps at running speed).
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
