@@ -142,3 +142,6 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_hybrid_sac_seed$se
 # 5-step returns in place of 3: the -100 at death and the vest's +1,000 reach five agent steps back in one update, a
 # quarter of a greedy n = 3 episode (17-22 steps at running speed).
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_n_step_5_seed$seed" agent=dacan agent.n_step=5 "seed=$seed"
+# Twice the updates: one every 4 agent steps (8 samples replayed an agent step), the other side of
+# continuous_run_train_freq_16, which fell below the reference on both seeds.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_4_seed$seed" agent=dacan train.train_freq=4 "seed=$seed"
