@@ -7,7 +7,8 @@
   ``Q(s, a_c^1..n)[a_d]``. The layer's state half is exposed (``project``) so that the losses that
   score several action sets in one state compute it once.
 - ``DiscreteActor``: logits over the k discrete actions; the policy is their softmax.
-- ``ContinuousActor``: one tanh output in [-1, 1]; n of them are stacked and vmapped.
+- ``ContinuousActor``: one tanh output in [-1, 1] (``squash=False``: the linear output, for inverting
+  gradients, which keep it near [-1, 1] instead); n of them are stacked and vmapped.
 
 ``HybridNetworks(critic_trunk=W)`` replaces the actor-to-critic layer by DrQ-v2's critic
 (Yarats et al. 2021): the features go through a trunk Linear(W) -> LayerNorm -> tanh before the
@@ -225,12 +226,14 @@ class DiscreteActor(nn.Module):
 class ContinuousActor(nn.Module):
     with_torso: bool
     torso_features: int = 1568
+    squash: bool = True  # tanh; False: the linear output
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         if self.with_torso:
             x = BaseNetwork(self.torso_features)(x)
-        return jnp.tanh(Dense(1)(x))[..., 0]
+        output = Dense(1)(x)[..., 0]
+        return jnp.tanh(output) if self.squash else output
 
 
 class HybridParams(NamedTuple):
@@ -250,6 +253,7 @@ class HybridNetworks:
     actor_to_critic: int = 1568
     critic_trunk: int = 0  # 0: the paper's actor-to-critic layer; W: DrQ-v2's trunk of width W
     critic_heads: int = 1  # 2: clipped double Q
+    squash_continuous: bool = True  # False: linear continuous actors (unbounded; the agent bounds them)
 
     @property
     def head_axis(self) -> bool:
@@ -286,7 +290,7 @@ class HybridNetworks:
 
     @property
     def continuous_actor(self) -> ContinuousActor:
-        return ContinuousActor(not self.shared_torso, self.torso_features)
+        return ContinuousActor(not self.shared_torso, self.torso_features, self.squash_continuous)
 
     def init(self, key: jax.Array, obs_shape: tuple[int, ...]) -> HybridParams:
         k_critic, k_discrete, k_continuous = jax.random.split(key, 3)
@@ -334,7 +338,7 @@ class HybridNetworks:
         return self.discrete_actor.apply(discrete_params, actor_input)
 
     def continuous_actions(self, continuous_params, actor_input: jax.Array) -> jax.Array:
-        """(B, n): actor j's tanh output in column j."""
+        """(B, n): actor j's output in column j (tanh, or linear without ``squash_continuous``)."""
         per_actor = jax.vmap(self.continuous_actor.apply, in_axes=(0, None))(continuous_params, actor_input)
         return jnp.moveaxis(per_actor, 0, -1)
 

@@ -145,3 +145,8 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_n_step_5_seed$seed
 # Twice the updates: one every 4 agent steps (8 samples replayed an agent step), the other side of
 # continuous_run_train_freq_16, which fell below the reference on both seeds.
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_4_seed$seed" agent=dacan train.train_freq=4 "seed=$seed"
+# Inverting gradients (agent.continuous_bound=inverting_gradients) in place of tanh: linear actors, clipped where
+# they act, whose objective's gradient is inverted at the bounds (Hausknecht and Stone 2016). Every greedy n = 3
+# policy walks and strafes at |tanh| >= 0.995, where tanh' = 1 - a^2 <= 0.01 all but stops the actors' gradient;
+# inverted gradients move an action at its bound at full speed when the critic points inside.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_inverting_gradients_seed$seed" agent=dacan agent.continuous_bound=inverting_gradients "seed=$seed"

@@ -165,6 +165,8 @@ def test_make_rejects_unknown_agent_and_bad_config():
         make("dacan", spec, DacanConfig.paper_critic(tau=0.0))
     with pytest.raises(ValueError, match="unknown noise kind 'pink'"):
         make("dacan", spec, DacanConfig.paper_critic(noise=NoiseConfig("pink")))
+    with pytest.raises(ValueError, match="continuous_bound='sigmoid'; valid: tanh, inverting_gradients"):
+        make("dacan", spec, DacanConfig.paper_critic(continuous_bound="sigmoid"))
 
 
 def test_paper_config_is_section_10():
@@ -303,3 +305,69 @@ def test_update_step_equals_the_straightforward_version(num_continuous):
             np.testing.assert_allclose(metrics[name], reference_metrics[name], rtol=1e-4, atol=1e-6, err_msg=name)
         chex.assert_trees_all_close(tuple(state.params), tuple(reference.params), rtol=1e-4, atol=1e-6)
         chex.assert_trees_all_close(state.opt_states, reference.opt_states, rtol=1e-4, atol=1e-6)
+
+
+class InvertingGradientsTest(parameterized.TestCase):
+    """``continuous_bound="inverting_gradients"``: linear actors, clipped where they act and in the targets,
+    bounded in their objective's gradient by Hausknecht and Stone's inversion."""
+
+    def setUp(self):
+        spec = EnvSpec(OBS_SHAPE, 3, 2)
+        self.config = DacanConfig.paper_critic(continuous_bound="inverting_gradients", actor_learning_rate=1e-3, **SMALL)
+        self.agent = make("dacan", spec, self.config)
+        state = self.agent.init(jax.random.key(4))
+        # Actor 0's bias at 3: its linear output lies past the bound 1 on every frame.
+        online = state.params.online
+        actors = jax.tree.map(lambda x: x, online.continuous_actors)
+        actors["params"]["Dense_0"]["bias"] = actors["params"]["Dense_0"]["bias"].at[0].set(3.0)
+        online = online._replace(continuous_actors=actors)
+        self.state = state._replace(params=state.params._replace(online=online, target=online))
+        self.batch = make_batch(3, 2, batch_size=16, seed=4)
+
+    def raw_actions(self, params):
+        networks = self.agent.networks
+        actor_input = networks.actor_input(networks.features(params.critic, self.batch.obs), self.batch.obs)
+        return networks.continuous_actions(params.continuous_actors, actor_input)
+
+    def test_the_actors_are_linear_and_act_inside_the_bounds(self):
+        self.assertFalse(self.agent.networks.squash_continuous)
+        raw = self.raw_actions(self.state.params.online)
+        self.assertTrue(bool(jnp.all(raw[:, 0] > 1.0)))
+        noise_state = self.agent.init_noise(jax.random.key(5))
+        for explore in (False, True):
+            action, _ = self.agent.act(self.state, self.batch.obs[0], noise_state, jax.random.key(6), explore)
+            self.assertTrue(bool(jnp.all(jnp.abs(action.continuous) <= 1.0)))
+        greedy, _ = self.agent.act(self.state, self.batch.obs[0], noise_state, jax.random.key(6), False)
+        np.testing.assert_allclose(greedy.continuous, np.clip(raw[0], -1.0, 1.0), rtol=1e-5, atol=1e-6)
+
+    def test_the_actors_gradient_is_the_inverted_gradient_of_their_objective(self):
+        from dacan_jax.agents.dacan import continuous_actor_loss, make_loss_fn, mixed_continuous_actions
+
+        networks, params = self.agent.networks, self.state.params
+        online = params.online
+        features = networks.features(online.critic, self.batch.obs)
+        actor_input = networks.actor_input(features, self.batch.obs)
+        raw = self.raw_actions(online)
+        others = jnp.clip(self.raw_actions(params.target), -1.0, 1.0)
+
+        # dJ/da at the linear outputs, by hand: the objective of the actors as a function of their actions.
+        def objective(actions):
+            mixed = mixed_continuous_actions(actions, others)
+            return continuous_actor_loss(jax.vmap(lambda a: networks.q_values(online.critic, features, a))(mixed))
+
+        g = jax.grad(objective)(raw)
+        inverted = jnp.where(g < 0, g * (1.0 - raw) / 2.0, g * (raw + 1.0) / 2.0)
+        _, pullback = jax.vjp(lambda p: networks.continuous_actions(p, actor_input), online.continuous_actors)
+        (expected,) = pullback(inverted)
+
+        loss_fn = make_loss_fn(networks, self.config)
+        grads = jax.grad(lambda o: loss_fn(o, params.target, self.batch)[0])(online)
+        chex.assert_trees_all_close(grads.continuous_actors, expected, rtol=1e-4, atol=1e-7)
+        # Past the bound the inverted cotangent is positive whichever way the critic points: descent lowers a.
+        self.assertTrue(bool(jnp.all(inverted[:, 0] > 0.0)))
+
+    def test_an_update_pulls_an_action_past_its_bound_back_toward_it(self):
+        new_state, _ = self.agent.pure_update_step(self.state, self.batch)
+        before = self.raw_actions(self.state.params.online)[:, 0]
+        after = self.raw_actions(new_state.params.online._replace(critic=self.state.params.online.critic))[:, 0]
+        self.assertTrue(bool(jnp.all(after < before)))

@@ -1,5 +1,6 @@
 """DACAN learns: the synthetic hybrid probe is solved within 2,000 updates on CPU."""
 
+import dataclasses
 import time
 
 import jax
@@ -33,11 +34,12 @@ def random_policy_return(env, episodes, seed):
     return total / episodes
 
 
-@pytest.mark.parametrize("num_continuous, overlap", [(1, False), (2, True)])
-def test_dacan_solves_the_hybrid_probe(num_continuous, overlap):
+@pytest.mark.parametrize("num_continuous, overlap, bound", [(1, False, "tanh"), (2, True, "tanh"),
+                                                          (2, False, "inverting_gradients")])
+def test_dacan_solves_the_hybrid_probe(num_continuous, overlap, bound):
     """With ``overlap`` the loop acts on the second CPU device (tests/conftest.py), one update old."""
     env = HybridProbeEnv(num_discrete=3, num_continuous=num_continuous)
-    agent = make("dacan", spec_from_env(env), PROBE_CONFIG)
+    agent = make("dacan", spec_from_env(env), dataclasses.replace(PROBE_CONFIG, continuous_bound=bound))
     state = agent.init(jax.random.key(1))
     buffer = ReplayBuffer(5000, (36, 36), 1, num_continuous, seed=1)
     start = time.perf_counter()
@@ -48,7 +50,7 @@ def test_dacan_solves_the_hybrid_probe(num_continuous, overlap):
     elapsed = time.perf_counter() - start
     greedy = evaluate_greedy(env, agent, result.state, episodes=200)
     baseline = random_policy_return(env, 200, seed=5)
-    print(f"n={num_continuous}, overlap={overlap}: greedy return {greedy.mean():.3f}, random {baseline:.3f}, {elapsed:.1f}s for 2000 steps")
+    print(f"n={num_continuous}, overlap={overlap}, {bound}: greedy return {greedy.mean():.3f}, random {baseline:.3f}, {elapsed:.1f}s for 2000 steps")
     assert int(result.state.step) == 2000 - 200 + 1
     assert baseline < 0.25  # the task is not solved by chance
     assert greedy.mean() >= 0.85  # the optimum is 1

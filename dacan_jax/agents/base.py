@@ -270,6 +270,25 @@ def explore_continuous(noise, noise_state, key: jax.Array, mean_action: jax.Arra
     return jnp.clip(mean_action + jnp.where(explore, scale * perturbation, 0.0), -1.0, 1.0), noise_state
 
 
+@jax.custom_vjp
+def inverting_gradients(x: jax.Array) -> jax.Array:
+    """The identity on actions or parameters in [-1, 1], whose backward pass inverts the gradients (Hausknecht
+    and Stone 2016): a cotangent c = dJ/dx of a loss J = -Q becomes c (1 - x) / 2 where c < 0 (descent
+    increases x) and c (x + 1) / 2 where c >= 0."""
+    return x
+
+
+def _inverting_forward(x):
+    return x, x
+
+
+def _inverting_backward(x, c):
+    return (jnp.where(c < 0, c * (1.0 - x) / 2.0, c * (x + 1.0) / 2.0),)
+
+
+inverting_gradients.defvjp(_inverting_forward, _inverting_backward)
+
+
 def linear_schedule(step: jax.Array, start: float, end: float, duration: int) -> jax.Array:
     """``start`` at step 0, linearly to ``end`` at ``duration``, then ``end``; ``start`` when duration is 0."""
     if duration <= 0:

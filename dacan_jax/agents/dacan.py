@@ -12,6 +12,13 @@ The losses, one function each, in the paper's notation (batch of N transitions, 
                  or, with ``discrete_actor_loss="expected"``, 1/N sum_i -sum_k mu_d(k | s_i) A(s_i, k)
 - targets        theta' <- tau * theta + (1 - tau) * theta'  for every network (Polyak, DDPG's tau)
 
+With ``continuous_bound="inverting_gradients"`` the continuous actors are linear in place of tanh, their actions
+are clipped to [-1, 1] wherever they are played or enter a target, and the actor objective's gradient at actor j's
+unclipped output a passes through inverting gradients (Hausknecht and Stone 2016, section 4.3.3):
+dJ/da <- dJ/da (1 - a) / 2 where descent would raise a, dJ/da (a + 1) / 2 where it would lower it. A bound is
+approached ever more slowly and an action past it is pushed back, but an action at the bound is moved at full
+speed by a gradient that points inside, where tanh's 1 - a^2 all but stops it.
+
 With ``multipass=True`` on a parameterised action space (block k of a_c belongs to discrete action k), Q(s, a_c)[k]
 is computed from block k alone, one pass per k (Bester, James and Konidaris 2019, eq. 6: Q_k(s, x_k 1_k)), and the
 continuous actors' objective becomes J = -1/N sum_i sum_{a_d} Q(s_i, .., mu_c^j(s_i), .., a_d) (P-DQN's, Xiong et
@@ -43,6 +50,7 @@ from dacan_jax.agents.base import (
     bootstrap_discount,
     entropy,
     explore_continuous,
+    inverting_gradients,
     linear_schedule,
     make_agent,
     make_optimizer,
@@ -57,6 +65,7 @@ from dacan_jax.noise import NoiseConfig, make_noise
 from dacan_jax.types import Batch, EnvSpec
 
 DISCRETE_ACTOR_LOSSES = ("sampled", "expected")
+CONTINUOUS_BOUNDS = ("tanh", "inverting_gradients")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,6 +106,10 @@ class DacanConfig:
     # actors maximise sum_k Q_k, P-DQN's objective, in place of max_k Q_k. Ignored without blocks
     # (ViZDoom's Box(n)), as in P-DQN. Paper: False.
     multipass: bool = False
+    # How the continuous actors keep a_c in [-1, 1]: "tanh", the paper's squashing, or "inverting_gradients",
+    # linear actors clipped where they act and bounded by inverting gradients in their objective's gradient
+    # (Hausknecht and Stone 2016, P-DQN's and MP-DQN's bound). Paper: "tanh".
+    continuous_bound: str = "tanh"
 
     @classmethod
     def paper(cls) -> "DacanConfig":
@@ -117,6 +130,8 @@ class DacanConfig:
         validate_common(self)
         if self.discrete_actor_loss not in DISCRETE_ACTOR_LOSSES:
             raise ValueError(f"discrete_actor_loss={self.discrete_actor_loss!r}; valid: {', '.join(DISCRETE_ACTOR_LOSSES)}")
+        if self.continuous_bound not in CONTINUOUS_BOUNDS:
+            raise ValueError(f"continuous_bound={self.continuous_bound!r}; valid: {', '.join(CONTINUOUS_BOUNDS)}")
         if not 0.0 <= self.discrete_epsilon <= 1.0:
             raise ValueError(f"discrete_epsilon={self.discrete_epsilon!r}; it must lie in [0, 1]")
         if self.critic_trunk < 0:
@@ -206,7 +221,7 @@ def expected_discrete_actor_loss(logits: jax.Array, advantage: jax.Array) -> jax
 def make_networks(env_spec: EnvSpec, config: DacanConfig) -> HybridNetworks:
     return HybridNetworks(
         env_spec.num_discrete, env_spec.num_continuous, config.shared_torso, config.torso_features, config.actor_to_critic,
-        config.critic_trunk, config.critic_heads,
+        config.critic_trunk, config.critic_heads, squash_continuous=config.continuous_bound == "tanh",
     )
 
 
@@ -229,12 +244,25 @@ def critic_q_function(networks: HybridNetworks, config: DacanConfig, parameter_b
     return multipass_q(networks.q_from_projection, masks)
 
 
+def bounded_actions(config: DacanConfig, actions: jax.Array) -> jax.Array:
+    """a_c in [-1, 1] as played and as targets read it: tanh's outputs as they are, linear ones clipped."""
+    return actions if config.continuous_bound == "tanh" else jnp.clip(actions, -1.0, 1.0)
+
+
+def trained_actions(config: DacanConfig, actions: jax.Array) -> jax.Array:
+    """Actor j's own output in its objective: tanh's as it is, linear ones through inverting gradients."""
+    return actions if config.continuous_bound == "tanh" else inverting_gradients(actions)
+
+
 def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks=None):
     """The sum of DACAN's losses as a function of the online params, and its metrics. ``parameter_blocks``
     (the env spec's) is what ``multipass`` needs."""
     q_from_projection = critic_q_function(networks, config, parameter_blocks)
     actor_objective = (multipass_continuous_actor_loss if uses_multipass(config, parameter_blocks)
                        else continuous_actor_loss)
+
+    def continuous_actions(params, actor_input):
+        return bounded_actions(config, networks.continuous_actions(params, actor_input))
 
     def loss_fn(online: HybridParams, target: HybridParams, batch: Batch):
         # Base features of s_i (online critic) and s_{i+1} (target critic).
@@ -245,7 +273,7 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks
 
         # Critic: y_i from the target networks (the minimum over the heads with critic_heads=2),
         # J_Q at the taken actions, summed over the heads.
-        next_actions = networks.continuous_actions(target.continuous_actors, actor_input_next)
+        next_actions = continuous_actions(target.continuous_actors, actor_input_next)
         q_next = jnp.min(with_head_axis(networks, q_from_projection(
             target.critic, networks.project(target.critic, features_next), next_actions)), axis=0)
         td_target = jax.lax.stop_gradient(
@@ -258,8 +286,8 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks
 
         # Continuous actors: actor j with its online output, the others from their targets; the
         # critic is held fixed (stop-gradient on its params and features).
-        online_actions = networks.continuous_actions(online.continuous_actors, actor_input)
-        target_actions = networks.continuous_actions(target.continuous_actors, actor_input)
+        online_actions = trained_actions(config, networks.continuous_actions(online.continuous_actors, actor_input))
+        target_actions = continuous_actions(target.continuous_actors, actor_input)
         mixed = mixed_continuous_actions(online_actions, target_actions)
         frozen_critic, frozen_projected = jax.lax.stop_gradient((online.critic, projected))
         q_mixed = jax.vmap(lambda actions: jnp.min(with_head_axis(
@@ -335,7 +363,7 @@ def make_dacan(env_spec: EnvSpec, config: DacanConfig = DacanConfig()) -> Agent:
         features = networks.features(online.critic, obs)
         actor_input = networks.actor_input(features, obs)
         logits = networks.discrete_logits(online.discrete_actor, actor_input)[0]
-        mean_action = networks.continuous_actions(online.continuous_actors, actor_input)[0]
+        mean_action = bounded_actions(config, networks.continuous_actions(online.continuous_actors, actor_input))[0]
         k_discrete, k_uniform, k_epsilon, k_noise = jax.random.split(key, 4)
         # a_d ~ mu_d(s) (or uniform, with probability epsilon) while exploring, its argmax when not;
         # a_c = mu_c(s) + N, clipped to [-1, 1].

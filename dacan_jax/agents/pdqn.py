@@ -44,6 +44,7 @@ from dacan_jax.agents.base import (
     OnlineAndTarget,
     block_masks,
     bootstrap_discount,
+    inverting_gradients,
     linear_schedule,
     make_agent,
     make_optimizer,
@@ -142,25 +143,6 @@ class ParameterNetwork(nn.Module):
 
 
 # -- the pieces of the equations ----------------------------------------------------------------------
-
-
-@jax.custom_vjp
-def inverting_gradients(x: jax.Array) -> jax.Array:
-    """The identity on parameters in [-1, 1], whose backward pass inverts the gradients (Hausknecht and
-    Stone 2016): a cotangent c = dJ/dx of a loss J = -Q becomes c (1 - x) / 2 where c < 0 (descent
-    increases x) and c (x + 1) / 2 where c >= 0."""
-    return x
-
-
-def _inverting_forward(x):
-    return x, x
-
-
-def _inverting_backward(x, c):
-    return (jnp.where(c < 0, c * (1.0 - x) / 2.0, c * (x + 1.0) / 2.0),)
-
-
-inverting_gradients.defvjp(_inverting_forward, _inverting_backward)
 
 
 def max_q_target(reward: jax.Array, terminated: jax.Array, q_next_target: jax.Array, discount) -> jax.Array:
