@@ -150,3 +150,7 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_4_seed$
 # policy walks and strafes at |tanh| >= 0.995, where tanh' = 1 - a^2 <= 0.01 all but stops the actors' gradient;
 # inverted gradients move an action at its bound at full speed when the critic points inside.
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_inverting_gradients_seed$seed" agent=dacan agent.continuous_bound=inverting_gradients "seed=$seed"
+# Two tics an agent step in place of four (env.frame_skip=2): at running speed a step covers 200 units of the ~1,300 to
+# the vest, a greedy n = 3 episode is 17-20 decisions, and a monster is passed within one or two of them; at two tics
+# the actor turns, aims and sidesteps twice as often (and 100,000 agent steps are half the game time).
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
