@@ -14,7 +14,7 @@ The losses, one function each, in the paper's notation (batch of N transitions, 
 
 With ``continuous_bound="inverting_gradients"`` the continuous actors are linear in place of tanh, their actions
 are clipped to [-1, 1] wherever they are played or enter a target, and the actor objective's gradient at actor j's
-unclipped output a passes through inverting gradients (Hausknecht and Stone 2016, section 4.3.3):
+unclipped output a passes through inverting gradients (Hausknecht and Stone 2016):
 dJ/da <- dJ/da (1 - a) / 2 where descent would raise a, dJ/da (a + 1) / 2 where it would lower it. A bound is
 approached ever more slowly and an action past it is pushed back, but an action at the bound is moved at full
 speed by a gradient that points inside, where tanh's 1 - a^2 all but stops it.
