@@ -8,6 +8,7 @@ import pytest
 from absl.testing import parameterized
 
 from dacan_jax.agents import DacanConfig, make
+from dacan_jax.agents.dacan import continuous_actor_loss, make_loss_fn, mixed_continuous_actions
 from dacan_jax.envs import EnvSpec
 from dacan_jax.noise import NoiseConfig
 from dacan_jax.replay import Batch
@@ -341,8 +342,6 @@ class InvertingGradientsTest(parameterized.TestCase):
         np.testing.assert_allclose(greedy.continuous, np.clip(raw[0], -1.0, 1.0), rtol=1e-5, atol=1e-6)
 
     def test_the_actors_gradient_is_the_inverted_gradient_of_their_objective(self):
-        from dacan_jax.agents.dacan import continuous_actor_loss, make_loss_fn, mixed_continuous_actions
-
         networks, params = self.agent.networks, self.state.params
         online = params.online
         features = networks.features(online.critic, self.batch.obs)
