@@ -110,6 +110,12 @@ class TrainConf:
 @dataclass
 class BufferConf:
     capacity: int = 100_000  # section 10: experience replay max size
+    # Prioritized replay (Schaul et al. 2016, proportional): P(i) ~ (|delta_i| + epsilon)^alpha, importance
+    # weights (N P(i))^-beta with beta rising to 1 over train.total_steps; DACAN, one engine. Paper: uniform.
+    prioritized: bool = False
+    priority_alpha: float = 0.6
+    priority_beta: float = 0.4
+    priority_epsilon: float = 1e-6
 
 
 @dataclass
@@ -164,6 +170,8 @@ def compose(overrides: typing.Sequence[str] = ()):
 
 # DDQN's turn table and DDPG's and MADDPG's threshold map have no mapping for continuous walking and strafing.
 BUTTON_MAPPED_AGENTS = ("ddqn", "ddpg", "maddpg")
+# Agents whose update_step weighs a prioritized batch's TD errors and returns them (metrics["td_error"]).
+PRIORITIZED_AGENTS = ("dacan",)
 
 # The reward shaping terms (their fields in env), each with the ViZDoom variable it reads.
 SHAPING_FIELDS = {"kill_reward": "kill count", "damage_penalty": "health"}
@@ -239,6 +247,15 @@ def validate(cfg: Config) -> None:
             raise ValueError(f"env.{name}={cfg.env[name]}; it must be a finite number >= 0")
     if t.batch_size > b.capacity:
         raise ValueError(f"train.batch_size={t.batch_size} is larger than buffer.capacity={b.capacity}")
+    if b.prioritized:
+        from dacan_jax.replay import check_priority_options
+
+        check_priority_options(b.priority_alpha, b.priority_beta, b.priority_epsilon)
+        if cfg.agent.name not in PRIORITIZED_AGENTS:
+            raise ValueError(f"buffer.prioritized=true needs an agent whose update returns its TD errors; "
+                             f"agent={cfg.agent.name} does not (valid: {', '.join(PRIORITIZED_AGENTS)})")
+        if cfg.env.num_envs != 1:
+            raise ValueError(f"buffer.prioritized=true needs one engine; got env.num_envs={cfg.env.num_envs}")
     to_agent_config(cfg.agent).validate()
     from dacan_jax.envs.factory import GYMNASIUM_AGENTS, is_gymnasium
 
@@ -254,6 +271,8 @@ def validate(cfg: Config) -> None:
         from dacan_jax.envs.gymnasium_env import check_registered
 
         check_registered(cfg.env.id)
+        if b.prioritized:
+            raise ValueError(f"buffer.prioritized=true needs ViZDoom's frames; env.id={cfg.env.id!r} gives state vectors")
         for name, variable in SHAPING_FIELDS.items():
             if cfg.env[name]:
                 raise ValueError(f"env.{name}={cfg.env[name]} needs ViZDoom's {variable}; env.id={cfg.env.id!r} "

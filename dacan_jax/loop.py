@@ -289,6 +289,15 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
     step, updates = position.step, position.updates
     rate_step, rate_time = step, time.perf_counter()
     result = LoopResult(None, position, returns, lengths)
+    # Prioritized replay: the newest update's (sampled indices, TD errors), sent to the buffer before the next
+    # sample (when they are ready, so the host does not wait for the update), a checkpoint, or the loop's end.
+    prioritized, pending = getattr(buffer, "prioritized", False), None
+
+    def update_priorities(pending):
+        if pending is not None:
+            buffer.update_priorities(pending[0], np.asarray(pending[1]))
+        return None
+
     while step < total_steps and position.episodes < total_episodes:
         action, noise_state = act(learner.acting, np.stack(obs), noise_state, np.int32(step))
         discrete, continuous = np.asarray(action.discrete), np.asarray(action.continuous)  # the one fetch
@@ -346,7 +355,11 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                 next_episode += 1
                 episode_return[i], episode_length[i], kills_so_far[i] = 0.0, 0, 0.0
             if update_due(step, learning_starts, train_freq, buffer):
+                if prioritized:  # the update before this one is done by now: its TD errors set its priorities
+                    pending = update_priorities(pending)
                 metrics = learner.update(buffer.sample(batch_size))
+                if prioritized:
+                    pending = (buffer.last_sampled, metrics.pop("td_error"))
                 updates += 1  # counted here: reading learner.state.step would wait for the update
                 if callbacks.on_update is not None:
                     callbacks.on_update(updates, metrics)
@@ -357,6 +370,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
                     position.step, position.updates = step, updates
                     callbacks.on_log(step, updates, metrics, rate)
             if checkpoint_every and step % checkpoint_every == 0 and callbacks.on_checkpoint is not None:
+                pending = update_priorities(pending)
                 position.step, position.updates = step, updates
                 callbacks.on_checkpoint(step)
         position.step, position.updates = step, updates
@@ -369,6 +383,7 @@ def run_loop(envs, agent: Agent, learner: Learner, buffer, streams: SeedStreams,
         if callbacks.should_stop is not None and callbacks.should_stop():
             result.stopped = True
             break
+    update_priorities(pending)
     position.step, position.updates = step, updates
     result.state = learner.state
     return result

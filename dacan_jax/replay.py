@@ -31,6 +31,8 @@ class ReplayBuffer:
     ``n_step`` and ``gamma`` (the agent's) make the sampled transitions n-step ones (module docstring).
     """
 
+    prioritized = False  # PrioritizedReplayBuffer: the learner sends its TD errors back (update_priorities)
+
     def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0,
                  n_step: int = 1, gamma: float = 0.99):
         if not isinstance(capacity, (int, np.integer)) or capacity < frame_stack + 2:
@@ -279,10 +281,129 @@ class VectorReplayBuffer(ReplayBuffer):
         return obs
 
 
+class PrioritizedReplayBuffer(ReplayBuffer):
+    """The same ring buffer, sampled in proportion to each transition's last TD error (Schaul et al. 2016,
+    "Prioritized Experience Replay", the proportional variant).
+
+    Transition i is drawn with probability P(i) = p_i^alpha / sum_j p_j^alpha, p_i = |delta_i| + epsilon, and
+    the batch carries the importance-sampling weights w_i = (N P(i))^-beta / max_batch w (``Batch.weight``),
+    beta rising linearly from ``beta`` to 1 over ``beta_steps`` transitions added. A new transition enters
+    with the largest p seen so far, so that each is replayed at least once soon after it is stored; the
+    learner's TD errors come back through :meth:`update_priorities` with the absolute indices that
+    :meth:`sample` left in ``last_sampled``. p^alpha is stored per slot (an episode's final-frame slot and
+    an unmarked one hold 0); sampling takes a cumulative sum over the ring, ~0.1 ms at 100,000 slots.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0,
+                 n_step: int = 1, gamma: float = 0.99, alpha: float = 0.6, beta: float = 0.4, beta_steps: int = 1,
+                 epsilon: float = 1e-6):
+        check_priority_options(alpha, beta, epsilon)
+        if not isinstance(beta_steps, (int, np.integer)) or beta_steps < 1:
+            raise ValueError(f"beta_steps={beta_steps!r}; it must be an integer >= 1")
+        super().__init__(capacity, frame_shape, frame_stack, num_continuous, seed=seed, n_step=n_step, gamma=gamma)
+        self.alpha, self.beta0, self.beta_steps, self.epsilon = float(alpha), float(beta), int(beta_steps), float(epsilon)
+        self.priority = np.zeros(self.capacity, dtype=np.float64)  # p^alpha per slot
+        self.max_priority = 1.0  # the largest p = |delta| + epsilon so far (before the exponent)
+        self.last_sampled = np.empty(0, dtype=np.int64)
+
+    prioritized = True
+    _ARRAYS = ReplayBuffer._ARRAYS + ("priority",)
+
+    @property
+    def beta(self) -> float:
+        """The importance-sampling exponent now: ``beta`` at the start, 1 after ``beta_steps`` transitions."""
+        return self.beta0 + (1.0 - self.beta0) * min(1.0, self.transitions_added / self.beta_steps)
+
+    def _write(self, frame, has_transition, *args, **kwargs):
+        slot = self.total % self.capacity
+        super()._write(frame, has_transition, *args, **kwargs)
+        self.priority[slot] = self.max_priority**self.alpha if has_transition else 0.0
+
+    def _unmark(self, slot: int) -> None:
+        super()._unmark(slot)
+        self.priority[slot] = 0.0
+
+    @property
+    def nbytes(self) -> int:
+        return super().nbytes + self.priority.nbytes
+
+    def _sampling_mass(self) -> np.ndarray:
+        """p^alpha per slot, 0 where no transition can be sampled now (see ``_sampleable_range``)."""
+        mass = self.priority.copy()
+        lo, hi = self._sampleable_range()
+        mass[(self.total - 1) % self.capacity] = 0.0  # the newest slot: its next frame is not written yet
+        oldest = max(0, self.total - self.capacity)
+        if oldest > 0:  # the oldest slots whose stacks reach past the ring's end
+            mass[np.arange(oldest, lo) % self.capacity] = 0.0
+        return mass
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        """Absolute slot indices of ``batch_size`` transitions, drawn in proportion to p^alpha."""
+        if not self.can_sample():
+            raise ValueError("the replay buffer holds no complete transition yet; add more before sampling")
+        mass = self._sampling_mass()
+        cumulative = np.cumsum(mass)
+        slots = np.searchsorted(cumulative, self.rng.uniform(0.0, cumulative[-1], size=batch_size), side="right")
+        slots = np.minimum(slots, self.capacity - 1)
+        oldest = max(0, self.total - self.capacity)
+        self._probabilities = mass[slots] / cumulative[-1]
+        self._population = int(np.count_nonzero(mass))
+        return oldest + (slots - oldest) % self.capacity
+
+    def sample(self, batch_size: int) -> Batch:
+        absolute = self.sample_indices(batch_size)
+        weight = (self._population * self._probabilities) ** -self.beta
+        self.last_sampled = absolute
+        return self.gather(absolute)._replace(weight=(weight / weight.max()).astype(np.float32))
+
+    def update_priorities(self, absolute: np.ndarray, td_error) -> None:
+        """p_i = |delta_i| + epsilon for the transitions at ``absolute`` that are still stored (a slot written
+        over since it was sampled keeps its new transition's priority)."""
+        absolute = np.asarray(absolute, dtype=np.int64)
+        p = np.abs(np.asarray(td_error, dtype=np.float64)) + self.epsilon
+        if p.shape != absolute.shape:
+            raise ValueError(f"{p.shape[0] if p.ndim else p} TD errors for {absolute.shape[0]} sampled transitions")
+        slots = absolute % self.capacity
+        keep = (absolute >= self.total - self.capacity) & self.has_transition[slots] & np.isfinite(p)
+        self.priority[slots[keep]] = p[keep] ** self.alpha
+        if keep.any():
+            self.max_priority = max(self.max_priority, float(p[keep].max()))
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        state["counters"]["max_priority"] = self.max_priority
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        arrays = dict(state["arrays"])
+        if "priority" not in arrays:  # a checkpoint of uniform replay: every stored transition at priority 1
+            arrays["priority"] = np.where(np.asarray(arrays["has_transition"]), 1.0, 0.0)
+        super().load_state_dict({**state, "arrays": arrays})
+        self.max_priority = float(state["counters"].get("max_priority", 1.0))
+        self.priority[~self.has_transition] = 0.0
+
+
+def check_priority_options(alpha: float, beta: float, epsilon: float) -> None:
+    """One-line ``ValueError`` naming a bad prioritized-replay option (``buffer.priority_*``)."""
+    if not (np.isfinite(alpha) and alpha >= 0):
+        raise ValueError(f"buffer.priority_alpha={alpha!r}; it must be a finite number >= 0 (0: uniform)")
+    if not (np.isfinite(beta) and 0.0 <= beta <= 1.0):
+        raise ValueError(f"buffer.priority_beta={beta!r}; it must lie in [0, 1]")
+    if not (np.isfinite(epsilon) and epsilon > 0):
+        raise ValueError(f"buffer.priority_epsilon={epsilon!r}; it must be a finite number > 0")
+
+
 def make_buffer(num_envs: int, capacity: int, frame_shape: tuple[int, ...], frame_stack: int, num_continuous: int,
-                vector: bool = False, **kwargs):
+                vector: bool = False, prioritized: dict | None = None, **kwargs):
     """The trainer's buffer: a :class:`VectorReplayBuffer` for state vectors, else a frame-sharing
-    :class:`ReplayBuffer` for one engine or a :class:`ReplayPool` for several."""
+    :class:`ReplayBuffer` for one engine or a :class:`ReplayPool` for several. ``prioritized`` (alpha, beta,
+    beta_steps, epsilon): a :class:`PrioritizedReplayBuffer` (one engine, frames)."""
+    if prioritized is not None:
+        if vector:
+            raise ValueError("buffer.prioritized=true needs frames; this environment gives state vectors")
+        if num_envs != 1:
+            raise ValueError(f"buffer.prioritized=true needs one engine; got env.num_envs={num_envs}")
+        return PrioritizedReplayBuffer(capacity, frame_shape, frame_stack, num_continuous, **prioritized, **kwargs)
     if vector:
         return VectorReplayBuffer(capacity, frame_shape, num_continuous, **kwargs)
     if num_envs == 1:
@@ -297,6 +418,8 @@ class ReplayPool:
     stored transition is equally likely. ``add(env_index, ...)`` and ``end_episode(env_index, ...)`` take
     the same arguments as ``ReplayBuffer``'s after it.
     """
+
+    prioritized = False
 
     def __init__(self, num_envs: int, capacity: int, frame_shape: tuple[int, int], frame_stack: int,
                  num_continuous: int, seed: int = 0, n_step: int = 1, gamma: float = 0.99):

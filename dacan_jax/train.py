@@ -210,8 +210,12 @@ def train(cfg, run_dir: Path, signals=None, resume: bool = False) -> int:
     num_envs = cfg.env.num_envs
     # The buffer forms n-step transitions with the agent's own gamma.
     n_step = {"n_step": getattr(agent_config, "n_step", 1), "gamma": getattr(agent_config, "gamma", 0.99)}
-    buffer = make_buffer(num_envs, cfg.buffer.capacity, env.frame_shape, env.frame_stack, agent.action_spec.num_continuous,
-                         vector=is_vector(env.spec.obs_shape), seed=streams.replay_seed(), **n_step)
+    b = cfg.buffer
+    prioritized = (dict(alpha=b.priority_alpha, beta=b.priority_beta, epsilon=b.priority_epsilon,
+                        beta_steps=cfg.train.total_steps) if b.prioritized else None)
+    buffer = make_buffer(num_envs, b.capacity, env.frame_shape, env.frame_stack, agent.action_spec.num_continuous,
+                         vector=is_vector(env.spec.obs_shape), seed=streams.replay_seed(), prioritized=prioritized,
+                         **n_step)
     own_signals = signals is None
     signals = faults.StopSignals() if own_signals else signals
     faults.EngineWatchdog.start()  # ends the engines even if this process is SIGKILLed

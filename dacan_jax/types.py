@@ -47,6 +47,9 @@ class Batch(NamedTuple):
     # (B,) float32 gamma^k for an n-step batch (k steps to ``next_obs``); None for one-step batches,
     # whose targets use the agent's gamma (see ``agents.base.bootstrap_discount``).
     discount: np.ndarray | None = None
+    # (B,) float32 importance-sampling weights of a prioritized batch (``replay.PrioritizedReplayBuffer``), which
+    # weigh each transition's squared TD error in the critic's loss; None for uniform replay.
+    weight: np.ndarray | None = None
 
 
 # Discrete actions are named sets of buttons; a step presses exactly one set (paper section 6). Run and RunAndShoot

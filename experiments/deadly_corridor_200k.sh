@@ -26,8 +26,9 @@
 # 100,000-step runs). Lane O: experiment=deadly_corridor_continuous_run (lane N's configuration) with an update every 4
 # agent steps (the ablation's continuous_run_train_freq_4 arm; seeds 0 and 1 go on from their 100,000-step runs).
 # Lane P: lane N's configuration with twice the learning rates of the critic and the actors (5e-4; every seed trains
-# from the start).
-# `bash experiments/deadly_corridor_200k.sh A` (or B, C, ..., P), each in the background. As the other grids, a run
+# from the start). Lane Q: lane N's configuration with prioritized replay (`buffer.prioritized=true`: Schaul et al.
+# 2016, proportional, alpha 0.6, beta 0.4 to 1; every seed trains from the start).
+# `bash experiments/deadly_corridor_200k.sh A` (or B, C, ..., Q), each in the background. As the other grids, a run
 # with a summary.json is skipped, and one with a checkpoint resumes to this budget: with RUNS the ablation's run folder,
 # seeds 0 and 1 go on from their 100,000-step ablation runs (same overrides), and seed 2 trains from the start (or from
 # the ablation's lane C, which has seed 2 of colour frames and of the kill reward: SEEDS=2 runs only that seed, see
@@ -37,7 +38,7 @@ cd "$(dirname "$0")/.."
 
 EVAL_EPISODES=20
 BUDGET=(train.total_steps=200000)
-LANES="A B C D E F G H I J K L M N O P"
+LANES="A B C D E F G H I J K L M N O P Q"
 # shellcheck source=experiments/lane.sh
 . experiments/lane.sh
 grid deadly_corridor_200k "${1:-}"
@@ -60,5 +61,6 @@ for seed in ${SEEDS:-0 1 2}; do
     N) EXPERIMENT=deadly_corridor_continuous run "continuous_movement_run_train_freq_8_seed$seed" agent=dacan env.kill_reward=100 env.max_move_forward_backward=50 env.max_move_left_right=50 train.train_freq=8 "seed=$seed" ;;
     O) EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_train_freq_4_seed$seed" agent=dacan train.train_freq=4 "seed=$seed" ;;
     P) EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_lr_5e-4_seed$seed" agent=dacan agent.critic_learning_rate=5e-4 agent.actor_learning_rate=5e-4 "seed=$seed" ;;
+    Q) EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_prioritized_seed$seed" agent=dacan buffer.prioritized=true "seed=$seed" ;;
   esac
 done

@@ -18,7 +18,7 @@ GRIDS = ["fig3.sh", "fig4.sh", "platform.sh", "deadly_corridor_ablation.sh", "de
          "deadly_corridor_200k.sh"]
 
 
-LANES = {"deadly_corridor_ablation.sh": "A|B|C|D|E", "deadly_corridor_200k.sh": "A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P"}  # the others have lanes A and B
+LANES = {"deadly_corridor_ablation.sh": "A|B|C|D|E", "deadly_corridor_200k.sh": "A|B|C|D|E|F|G|H|I|J|K|L|M|N|O|P|Q"}  # the others have lanes A and B
 
 
 @pytest.mark.parametrize("script", GRIDS)

@@ -417,6 +417,8 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path):
         (["train.total_episodes=-3"], "train.total_episodes=-3; it must be a positive integer (or null: no episode budget)"),
         (["train.total_episodes=2.5"], "train.total_episodes='2.5': Value '2.5' of type 'float' could not be converted to Integer"),
         (["train.total_episodes=x"], "train.total_episodes='x': Value 'x' of type 'str' could not be converted to Integer"),
+        (["experiment=platform", "buffer.prioritized=true"],
+         "buffer.prioritized=true needs ViZDoom's frames; env.id='dacan_jax/Platform-v0' gives state vectors"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(tmp_path, args, message):
@@ -540,15 +542,16 @@ def test_several_engines_store_every_step_with_episode_boundaries_intact(tmp_pat
 
 
 def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
-    """n-step returns, DrQ-v2's critic trunk with twin heads, augmentation, decaying noise, the HUD and
-    a reward scale, a kill reward and a damage penalty through the CLI; the diagnostics columns hold numbers of the right range, and
+    """n-step returns, DrQ-v2's critic trunk with twin heads, augmentation, decaying noise, prioritized replay,
+    the HUD and a reward scale, a kill reward and a damage penalty through the CLI; the diagnostics columns hold numbers of the right range, and
     the returns stay the scenario's, raw and unshaped (Defend The Center: +1 a kill, -1 at death)."""
     run_dir = tmp_path / "run"
     result = run_train("experiment=defend_the_center", "train.total_steps=400", "checkpoint.every_steps=400", *TINY,
                        "agent.n_step=3", "agent.critic_trunk=16", "agent.actor_to_critic=64", "agent.critic_heads=2",
                        "agent.augmentation=shift", "agent.noise_decay_updates=100", "env.render_hud=true",
                        "env.reward_scale=0.01", "env.kill_reward=5", "env.damage_penalty=0.5",
-                       "env.skill_curriculum=[1,2]", "env.skill_stage_steps=100", f"hydra.run.dir={run_dir}")
+                       "env.skill_curriculum=[1,2]", "env.skill_stage_steps=100", "buffer.prioritized=true",
+                       f"hydra.run.dir={run_dir}")
     assert result.returncode == 0, result.stderr[-2000:]
     rows = read_rows(run_dir)
     episodes = [r for r in rows if r["kind"] == "episode"]
@@ -571,6 +574,7 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     assert "n_step: 3" in config and "render_hud: true" in config and "reward_scale: 0.01" in config
     assert "kill_reward: 5.0" in config and "damage_penalty: 0.5" in config
     assert "skill_curriculum:\n  - 1\n  - 2" in config and "skill_stage_steps: 100" in config
+    assert "prioritized: true" in config
 
 
 @pytest.mark.parametrize("args, message", [
@@ -584,6 +588,10 @@ def test_learning_options_and_diagnostics_in_metrics_csv(tmp_path):
     (["env.doom_skill=0"], "doom_skill=0; valid: 1, 2, 3, 4, 5"),
     (["env.skill_curriculum=[1,6]", "env.skill_stage_steps=10"], "env.skill_curriculum=[1, 6]: skill=6; valid: 1, 2"),
     (["env.skill_curriculum=[1,3]"], "env.skill_stage_steps=0; with env.skill_curriculum=[1, 3] it must be a positive"),
+    (["buffer.prioritized=true", "agent=ddqn"], "buffer.prioritized=true needs an agent whose update returns its TD "
+                                               "errors; agent=ddqn does not (valid: dacan)"),
+    (["buffer.prioritized=true", "buffer.priority_beta=2"], "buffer.priority_beta=2.0; it must lie in [0, 1]"),
+    (["buffer.prioritized=true", "env.num_envs=2"], "buffer.prioritized=true needs one engine; got env.num_envs=2"),
 ])
 def test_bad_learning_options_are_one_line(tmp_path, args, message):
     """In Hydra's own timestamped directory (none given): a refused run leaves no directory behind."""

@@ -281,7 +281,11 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks
         # The critic head's state half, shared by Q at the taken actions and at the actors' ones.
         projected = networks.project(online.critic, features)
         q_heads = with_head_axis(networks, q_from_projection(online.critic, projected, batch.action_continuous))
-        loss_critic = jnp.sum(jax.vmap(critic_loss, in_axes=(0, None, None))(q_heads, batch.action_discrete, td_target))
+        if batch.weight is None:
+            loss_critic = jnp.sum(jax.vmap(critic_loss, in_axes=(0, None, None))(q_heads, batch.action_discrete, td_target))
+        else:  # prioritized replay: each squared TD error weighed by its importance-sampling weight
+            td_errors = td_target[None] - td.taken(q_heads, batch.action_discrete)  # (H, B)
+            loss_critic = jnp.sum(jnp.mean(batch.weight[None] * jnp.square(td_errors), axis=-1))
         q = jnp.min(q_heads, axis=0)  # (B, k)
 
         # Continuous actors: actor j with its online output, the others from their targets; the
@@ -317,6 +321,8 @@ def make_loss_fn(networks: HybridNetworks, config: DacanConfig, parameter_blocks
             "advantage_mean": jnp.mean(adv_taken),
             "entropy": jnp.mean(policy_entropy),
         }
+        if batch.weight is not None:  # (B,) |delta_i| averaged over the heads: the transitions' new priorities
+            metrics["td_error"] = jax.lax.stop_gradient(jnp.mean(jnp.abs(td_errors), axis=0))
         return total, metrics
 
     return loss_fn
