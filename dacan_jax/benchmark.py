@@ -11,7 +11,8 @@
   (with and without overlap, and for several ``env.num_envs``), next to the sum of its parts, and how
   long an ``act`` takes while an update runs, on the update's device and on the second device that
   ``train.overlap`` acts on;
-- the replay buffer: bytes per stored transition and the process RSS with 100,000 transitions;
+- the replay buffer: bytes per stored transition and the process RSS with 100,000 transitions, and the ms of
+  one batch from it, uniform and prioritized (``buffer.prioritized``);
 - a dense f32 matmul peak, the ceiling each update_step's GFLOP/s is compared with.
 """
 
@@ -40,7 +41,7 @@ from dacan_jax.agents import (
 from dacan_jax.agents.base import jit
 from dacan_jax.envs import DoomEnvConfig, HybridDoomEnv, doom_spec, spec_from_env
 from dacan_jax.loop import Learner, request_acting_device
-from dacan_jax.replay import Batch, ReplayBuffer
+from dacan_jax.replay import Batch, PrioritizedReplayBuffer, ReplayBuffer
 
 # Deadly Corridor's action sets (4 discrete actions, 1 turn; DDQN's 6 turn offsets by union).
 BENCH_SPEC = doom_spec(DoomEnvConfig(scenario="deadly_corridor", discretised_turns=(-8, -4, -2, 2, 4, 8)))
@@ -428,8 +429,24 @@ def bench_platform(env_steps: int, iters: int, trainer_steps: int) -> dict:
             "sum_of_parts_mpdqn_steps_per_s": 1e3 / (env_ms + mpdqn["act_ms"] + mpdqn["update_ms"])}
 
 
-def bench_replay_memory(capacity: int = 100_000) -> dict:
-    """Replay bytes per transition, and the process RSS before and after filling a buffer of ``capacity``."""
+def sample_ms(buffer, rounds: int, samples: int = 200, prioritized: bool = False) -> float:
+    """Median over ``rounds`` of the ms that one ``sample(32)`` takes (with prioritized replay, together with
+    the ``update_priorities`` that follows every update)."""
+    td = np.random.default_rng(0).uniform(0.0, 2.0, 32)
+    times = []
+    for _ in range(rounds):
+        start = time.perf_counter()
+        for _ in range(samples):
+            buffer.sample(32)
+            if prioritized:
+                buffer.update_priorities(buffer.last_sampled, td)
+        times.append((time.perf_counter() - start) * 1e3 / samples)
+    return float(np.median(times))
+
+
+def bench_replay_memory(capacity: int = 100_000, rounds: int = 5) -> dict:
+    """Replay bytes per transition, and the process RSS before and after filling a buffer of ``capacity``;
+    then the ms of one batch from it, uniform and prioritized (``buffer.prioritized``), on the same frames."""
     import psutil
 
     process = psutil.Process()
@@ -440,8 +457,14 @@ def bench_replay_memory(capacity: int = 100_000) -> dict:
     for t in range(capacity):  # every page written, as in a long run
         buffer.add(frame, 0, action, 0.0, False, t % 500 == 499, frame)
     after = process.memory_info().rss
+    uniform_ms = sample_ms(buffer, rounds)
+    prioritized = PrioritizedReplayBuffer(capacity, (80, 80), 4, 1, beta_steps=capacity)
+    prioritized.load_state_dict(buffer.state_dict())  # the same slots, every transition at priority 1
+    prioritized_ms = sample_ms(prioritized, rounds, prioritized=True)
     return {"capacity": capacity, "bytes_per_transition": buffer.nbytes / buffer.capacity,
-            "buffer_gib": buffer.nbytes / 2**30, "rss_before_gib": before / 2**30, "rss_after_gib": after / 2**30}
+            "buffer_gib": buffer.nbytes / 2**30, "rss_before_gib": before / 2**30, "rss_after_gib": after / 2**30,
+            "sample_ms": uniform_ms, "prioritized_sample_ms": prioritized_ms,
+            "prioritized_over_uniform": prioritized_ms / uniform_ms}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -498,7 +521,7 @@ def main(argv: list[str] | None = None) -> int:
     results["num_envs"] = {str(n): training["trainer_steps_per_s"] if n == 1 else
                            bench_trainer(trainer_steps, num_envs=n) for n in num_envs}
     results["act_during_update"] = bench_act_during_update(3 if args.smoke else 10)
-    results["replay"] = bench_replay_memory()
+    results["replay"] = bench_replay_memory(rounds=1 if args.smoke else 5)
     results["platform"] = bench_platform(env_steps, 10 * iters, max(trainer_steps, 300))
 
     skinny = ceilings["matmul_32x1568x1568_gflops"]
@@ -538,6 +561,8 @@ def main(argv: list[str] | None = None) -> int:
     r = results["replay"]
     print(f"replay: {r['bytes_per_transition']:.0f} bytes per transition, {r['buffer_gib']:.3f} GiB at "
           f"{r['capacity']:,}; process RSS {r['rss_before_gib']:.2f} -> {r['rss_after_gib']:.2f} GiB filling it")
+    print(f"replay sample (batch 32, 80x80x4, {r['capacity']:,} held): uniform {r['sample_ms']:.2f} ms, prioritized "
+          f"with its priority update {r['prioritized_sample_ms']:.2f} ms ({r['prioritized_over_uniform']:.2f}x)")
     p = results["platform"]
     print(f"platform env: {p['env_step_ms']:.3f} ms a step ({p['env_steps_per_s']:.0f} steps/s), the reference "
           f"(hybrid-platform) {p['reference_env_step_ms']:.3f} ms: {p['reference_over_project_env_ms']:.1f}x")

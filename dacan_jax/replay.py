@@ -291,7 +291,8 @@ class PrioritizedReplayBuffer(ReplayBuffer):
     with the largest p seen so far, so that each is replayed at least once soon after it is stored; the
     learner's TD errors come back through :meth:`update_priorities` with the absolute indices that
     :meth:`sample` left in ``last_sampled``. p^alpha is stored per slot (an episode's final-frame slot and
-    an unmarked one hold 0); sampling takes a cumulative sum over the ring, ~0.1 ms at 100,000 slots.
+    an unmarked one hold 0), and each sample takes a cumulative sum over the ring (``python -m
+    dacan_jax.benchmark`` times it against uniform sampling).
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], frame_stack: int, num_continuous: int, seed: int = 0,

@@ -37,7 +37,9 @@ def test_benchmark_smoke_writes_every_field(tmp_path):
                                               "act_during_update_acting_device_ms"}
     assert data["act_during_update"]["acting_device"] == "cpu:1"
     assert "overlap_vs_no_overlap" in data["training"]
-    assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib"}
+    assert set(data["replay"]) >= {"bytes_per_transition", "rss_before_gib", "rss_after_gib", "sample_ms",
+                                   "prioritized_sample_ms", "prioritized_over_uniform"}
+    assert "replay sample (batch 32" in result.stdout
     assert data["matmul_peak"]["gflops"] > 0 and data["memory_bandwidth"]["gbytes_per_s"] > 0
     assert data["matmul_update_shape"]["gflops"] > 0
     assert set(data["platform"]["agents"]) == {"mpdqn", "pdqn", "dacan", "dacan_multipass", "hybrid_sac"} and "platform trainer (mpdqn" in result.stdout
