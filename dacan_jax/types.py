@@ -64,6 +64,10 @@ DISCRETE_ACTION_BUTTONS: dict[str, tuple[str, ...]] = {
     "WalkBackward": ("MOVE_BACKWARD",),
     "StrafeLeft": ("MOVE_LEFT",),
     "StrafeRight": ("MOVE_RIGHT",),
+    # Sidesteps at running speed while firing: with the walk and the turn as continuous actions, the discrete actor
+    # picks the side (or neither) at each step, where one continuous strafe output commits to one side.
+    "RunLeftAndShoot": ("MOVE_LEFT", "SPEED", "ATTACK"),
+    "RunRightAndShoot": ("MOVE_RIGHT", "SPEED", "ATTACK"),
     "Use": ("USE",),
 }
 

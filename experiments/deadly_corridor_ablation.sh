@@ -154,3 +154,9 @@ EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_inverting_gradient
 # the vest, a greedy n = 3 episode is 17-20 decisions, and a monster is passed within one or two of them; at two tics
 # the actor turns, aims and sidesteps twice as often (and 100,000 agent steps are half the game time).
 EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_frame_skip_2_seed$seed" agent=dacan env.frame_skip=2 "seed=$seed"
+# The sidestep as a discrete choice: turn and walk continuous (n = 2), the discrete actions NoOp, Shoot,
+# RunLeftAndShoot and RunRightAndShoot (MOVE_LEFT or MOVE_RIGHT with SPEED, Doom's running sidestep). Every greedy
+# n = 3 policy strafes at one end of its range at every step, and the side it settled on decides its return (left:
+# 930-1,038 on the five 200,000-step runs, right: 647-1,091 on seven, results/deadly_corridor_200k/actions_n3.md); a
+# deterministic continuous strafe cannot cross from one end to the other, the critic's max over a_d compares both.
+EXPERIMENT=deadly_corridor_continuous_run run "continuous_run_discrete_strafe_seed$seed" agent=dacan env.num_continuous=2 "env.continuous_buttons=[TURN_LEFT_RIGHT_DELTA,MOVE_FORWARD_BACKWARD_DELTA]" "env.discrete_actions=[NoOp,Shoot,RunLeftAndShoot,RunRightAndShoot]" "seed=$seed"

@@ -112,6 +112,32 @@ def test_continuous_walk_and_strafe_move_the_player_along_and_across_its_heading
     assert angle_change(np.rad2deg(heading), info["angle"]) == pytest.approx(0.0, abs=0.05)
 
 
+def test_discrete_running_sidesteps_move_the_player_across_its_heading_and_fire(make_env):
+    """RunLeftAndShoot and RunRightAndShoot beside a continuous turn and walk (n = 2), read from POSITION_X/Y and
+    AMMO: in 3 agent steps from the start each sidesteps to its own side by the same distance (the corridor's start
+    stops it at ~16 units), not along the heading, where Shoot stands still; all three fire (the pistol's first shot
+    leaves after the weapon is raised, within 6 steps)."""
+    env = make_env(scenario="deadly_corridor", discrete_actions=("Shoot", "RunLeftAndShoot", "RunRightAndShoot"),
+                   num_continuous=2, continuous_buttons=MOVES[:2])
+    sideways = {}
+    for action, name in enumerate(env.discrete_action_names):
+        _, info = env.reset(seed=0)
+        heading = np.deg2rad(info["angle"])
+        ahead, right = np.array([np.cos(heading), np.sin(heading)]), np.array([np.sin(heading), -np.cos(heading)])
+        before, ammo = np.array([info["position_x"], info["position_y"]]), info["ammo"]
+        for _ in range(3):
+            _, _, _, _, info = env.step((action, np.zeros(2, np.float32)))
+        moved = np.array([info["position_x"], info["position_y"]]) - before
+        assert abs(moved @ ahead) < 1e-3, (name, moved)
+        sideways[name] = moved @ right
+        for _ in range(3):
+            _, _, _, _, info = env.step((action, np.zeros(2, np.float32)))
+        assert info["ammo"] < ammo, (name, ammo, info["ammo"])
+    assert sideways["Shoot"] == pytest.approx(0.0, abs=1e-3)
+    assert sideways["RunRightAndShoot"] > 10.0
+    assert sideways["RunLeftAndShoot"] == pytest.approx(-sideways["RunRightAndShoot"], rel=0.02)
+
+
 def test_run_covers_twice_the_distance_of_walk_on_the_real_engine(make_env):
     """Run (MOVE_FORWARD with SPEED) against Walk, the same seed and 6 agent steps straight down Deadly Corridor,
     read from POSITION_X: Doom's running speed is twice its walking speed, and RunAndShoot moves as Run."""

@@ -199,7 +199,7 @@ def test_constant_policy_plays_each_skill_on_the_real_engine():
     easy, nightmare = ([c.strip() for c in row.strip("|").split("|")] for row in rows[2:])
     assert easy[0] == "1" and nightmare[0] == "5"
     assert float(easy[1].split(" ± ")[0]) > float(nightmare[1].split(" ± ")[0]) + 200
-    for args, message in ((["--action", "Jump"], "unknown discrete action 'Jump'; valid discrete actions: NoOp, Shoot, Walk, WalkAndShoot, Run, RunAndShoot, WalkBackward, StrafeLeft, StrafeRight, Use"),
+    for args, message in ((["--action", "Jump"], "unknown discrete action 'Jump'; valid discrete actions: NoOp, Shoot, Walk, WalkAndShoot, Run, RunAndShoot, WalkBackward, StrafeLeft, StrafeRight, RunLeftAndShoot, RunRightAndShoot, Use"),
                           (["--skills", "6"], "--skills=6; valid: 1, 2, 3, 4, 5")):
         bad = subprocess.run([sys.executable, script, *args], capture_output=True, text=True)
         assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [f"error: {message} (Doom's skill levels)"
